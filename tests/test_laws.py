@@ -263,3 +263,28 @@ def test_all_named_laws_exist_with_the_paper_gains():
              for name in LAW_NAMES if name not in ('open_loop', 'tej', 'mtej')}
     assert gains == {'mtej_i100': (40.0, 70.0, 100.0), 'mtej_i250': (40.0, 70.0, 250.0),
                      'fmtej': (40.0, 70.0, 350.0)}
+
+
+def test_elapsed_dt_per_step_integrates_over_time_like_a_slower_configured_period():
+    """A node that drops timer ticks passes the elapsed time: the integral, e'' and the filter
+    must then be those of a controller configured at that period, not of the nominal one."""
+    arm = table5().arm
+    nominal = make_controller(arm, 'fmtej')                  # configured dt = 1 ms
+    slower = make_controller(arm, 'fmtej', dt=0.002)
+    ticking = make_controller(arm, 'fmtej')                  # ignores the dropped ticks
+    trajectory = case2()
+    for k in range(400):
+        t = 0.002 * k
+        q = [PAPER_Q0[0] + 0.1 * t, PAPER_Q0[1] - 0.05 * t]
+        qd = [0.1, -0.05]
+        a = nominal.compute(q, qd, trajectory.sample(t), dt=0.002)
+        b = slower.compute(q, qd, trajectory.sample(t))
+        c = ticking.compute(q, qd, trajectory.sample(t))
+    np.testing.assert_allclose(a.tau, b.tau, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(a.internals['integral'], b.internals['integral'], rtol=1e-12)
+    # The states here do not depend on the command, so the integral is sum(e) dt exactly: the
+    # controller that assumes the nominal period integrates half the time that passed.
+    assert abs(a.internals['integral'][0]) > 1e-4
+    assert a.internals['integral'][0] == pytest.approx(2.0 * c.internals['integral'][0])
+    with pytest.raises(MeasurementError, match='dt > 0'):
+        nominal.compute(q, qd, trajectory.sample(0.0), dt=0.0)

@@ -13,6 +13,7 @@ labelled with the names of :data:`fmtej_controller.laws.INTERNAL_NAMES`) and ``/
 Services: ``~/enable`` (std_srvs/SetBool), ``~/reset_integrator`` (std_srvs/Trigger).
 """
 
+from collections import deque
 import math
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -23,6 +24,8 @@ from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from std_srvs.srv import SetBool, Trigger
+
+import numpy as np
 
 from fmtej_controller.arm import PlanarArm
 from fmtej_controller.laws import (ControlConfigError, INTERNAL_NAMES, LAW_NAMES, law_config,
@@ -101,11 +104,13 @@ class ControllerNode(Node):
                                  qos_profile_sensor_data)
         self.create_service(SetBool, '~/enable', self._on_enable)
         self.create_service(Trigger, '~/reset_integrator', self._on_reset)
-        self._joints = {}            # name -> (position, velocity, receive time in s)
+        self._joints = {}            # name -> (position, velocity, receive time s, stamp s)
         self._enabled = True
         self._start = None
+        self._last_step = None       # node-clock time of the last control step (s)
         self._status = 'starting'
         self._steps = 0
+        self._timing = TimingStats()
         self._timer = self.create_timer(self._period, self._step)
         self._diag_timer = self.create_timer(0.5, self._publish_diagnostics)
 
@@ -144,10 +149,11 @@ class ControllerNode(Node):
 
     def _store(self, msg):
         now = self._now()
+        stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
         for i, name in enumerate(msg.name):
             pos = msg.position[i] if i < len(msg.position) else math.nan
             vel = msg.velocity[i] if i < len(msg.velocity) else math.nan
-            self._joints[name] = (pos, vel, now)
+            self._joints[name] = (pos, vel, now, stamp)
 
     def _on_shoulder(self, msg):
         self._store(msg)
@@ -160,6 +166,7 @@ class ControllerNode(Node):
         if self._enabled:
             self._controller.reset()
             self._start = None
+            self._last_step = None
         response.success = True
         response.message = 'enabled' if self._enabled else 'disabled: commanding zero torque'
         return response
@@ -180,9 +187,9 @@ class ControllerNode(Node):
         for name in ('shoulder', 'elbow'):
             if name not in self._joints:
                 return None, f'no {name} measurement received yet'
-            pos, vel, stamp = self._joints[name]
-            if now - stamp > timeout:
-                return None, f'{name} measurement is stale ({now - stamp:.3f} s old)'
+            pos, vel, received, _ = self._joints[name]
+            if now - received > timeout:
+                return None, f'{name} measurement is stale ({now - received:.3f} s old)'
             q.append(pos)
             qd.append(vel)
         return (q, qd), ''
@@ -190,29 +197,41 @@ class ControllerNode(Node):
     def _publish_command(self, tau):
         self._cmd_pub.publish(Float64MultiArray(data=[float(t) for t in tau]))
 
+    def _hold(self, reason):
+        """Command zero torque and say why; the next active step starts a fresh dt."""
+        self._status = reason + ': commanding zero torque'
+        self._last_step = None
+        self._publish_command([0.0])
+
     def _step(self):
         now = self._now()
         self._steps += 1
+        self._timing.tick(now)
         if not self._enabled:
-            self._status = 'disabled: commanding zero torque'
-            self._publish_command([0.0])
+            self._hold('disabled')
             return
         measured, reason = self._measurement(now)
         if measured is None:
-            self._status = reason + ': commanding zero torque'
-            self._publish_command([0.0])
+            self._hold(reason)
             return
         if self._start is None:
             self._start = now
+        # The elapsed time, not the nominal period: a timer that drops a tick (sim time on a
+        # busy machine does) must still integrate over the time that passed. A gap is bounded
+        # by the stale timeout, beyond which the step above holds instead.
+        dt = self._period if self._last_step is None else now - self._last_step
+        if not dt > 0.0:
+            return                   # two callbacks at one clock instant: nothing to do
+        self._last_step = now
         ref = self._trajectory.sample(now - self._start)
         try:
-            out = self._controller.compute(measured[0], measured[1], ref)
+            out = self._controller.compute(measured[0], measured[1], ref, dt=dt)
         except MeasurementError as exc:
-            self._status = f'{exc}: commanding zero torque'
-            self._publish_command([0.0])
+            self._hold(str(exc))
             return
         self._status = out.status or 'running'
         self._publish_command(out.tau)
+        self._timing.latency(now - self._joints['shoulder'][3], now - self._joints['elbow'][3])
         stamp = self.get_clock().now().to_msg()
         for pub, value in ((self._ref_pub, out.x_des[0]), (self._ee_pub, out.x[0])):
             msg = PointStamped()
@@ -230,10 +249,49 @@ class ControllerNode(Node):
             level=DiagnosticStatus.OK if ok else DiagnosticStatus.WARN,
             name='fmtej_controller', hardware_id='fmtej', message=self._status,
             values=[KeyValue(key='controller', value=self.get_parameter('controller').value),
-                    KeyValue(key='steps', value=str(self._steps))])
+                    KeyValue(key='steps', value=str(self._steps)),
+                    *(KeyValue(key=k, value=f'{v:.6g}')
+                      for k, v in self._timing.summary(1.0 / self._period).items())])
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()
         self._diag_pub.publish(array)
+
+
+class TimingStats:
+    """The control timer's achieved rate, period jitter and state-to-command latency.
+
+    Times are on the node's clock (sim time when ``use_sim_time``), over the last ``window``
+    steps. Latency is the command's publication time minus the header stamp of the newest
+    shoulder and elbow measurements it used (what the sensor saw to what the motor is told).
+    """
+
+    def __init__(self, window=2000):
+        self._ticks = deque(maxlen=window + 1)
+        self._shoulder = deque(maxlen=window)
+        self._elbow = deque(maxlen=window)
+
+    def tick(self, now):
+        self._ticks.append(now)
+
+    def latency(self, shoulder, elbow):
+        self._shoulder.append(shoulder)
+        self._elbow.append(elbow)
+
+    def summary(self, nominal_hz):
+        """{key: value} for /diagnostics: rate (Hz), period std/p99/max and latencies (ms)."""
+        out = {'nominal_rate_hz': nominal_hz}
+        if len(self._ticks) > 2:
+            periods = np.diff(np.asarray(self._ticks))
+            out.update(rate_hz=len(periods) / max(self._ticks[-1] - self._ticks[0], 1e-12),
+                       period_std_ms=1e3 * periods.std(),
+                       period_p99_ms=1e3 * np.percentile(periods, 99),
+                       period_max_ms=1e3 * periods.max())
+        for name, samples in (('shoulder', self._shoulder), ('elbow', self._elbow)):
+            if samples:
+                p50, p99 = np.percentile(np.asarray(samples), [50, 99])
+                out[f'{name}_latency_p50_ms'] = 1e3 * p50
+                out[f'{name}_latency_p99_ms'] = 1e3 * p99
+        return out
 
 
 def main(args=None):

@@ -329,12 +329,15 @@ class TaskSpaceController:
         self._dde = [0.0] * m
         self._filtered = [0.0] * a
 
-    def compute(self, q, qd, reference):
+    def compute(self, q, qd, reference, dt=None):
         """One control step.
 
         :param q: measured joint angles, n values (rad), active and passive.
         :param qd: measured joint rates, n values (rad/s).
         :param reference: (x_d, x_d', x_d'') each m values (m, m/s, m/s^2).
+        :param dt: time since the previous step (s), for the integral, the e'' estimate and
+            the command filter; ``None`` is the configured period. A node whose timer drops a
+            tick passes the elapsed time, so the integral stays an integral over time.
         :returns: :class:`ControlOutput`.
         :raises MeasurementError: for a wrong length or a non-finite value; the caller must then
             command zero torque (the nodes do, and say so).
@@ -352,7 +355,13 @@ class TaskSpaceController:
         degenerate = abs(det) < cfg.ja_min
         x_d, xd_d, _ = reference
 
-        dt = cfg.dt
+        if dt is None or dt == cfg.dt:
+            dt, alpha_cmd, alpha_dde = cfg.dt, self._alpha_cmd, self._alpha_dde
+        elif not dt > 0.0:
+            raise MeasurementError(f'the step needs dt > 0, got {dt}')
+        else:
+            alpha_cmd = low_pass_coefficient(cfg.filter_cutoff_hz, dt)
+            alpha_dde = low_pass_coefficient(cfg.dde_cutoff_hz, dt)
         integrate = self._integrates and not degenerate
         fuzzy, memory, acts = self._fuzzy, self._memory, self._acts
         kp, kd0, ki0, e_max, de_max = cfg.kp, cfg.kd, self._fixed_ki, cfg.e_max, cfg.de_max
@@ -365,7 +374,7 @@ class TaskSpaceController:
         for i in range(m):
             e_i, de_i = e[i], de[i]
             if de_prev is not None:
-                dde[i] += self._alpha_dde * ((de_i - de_prev[i]) / dt - dde[i])
+                dde[i] += alpha_dde * ((de_i - de_prev[i]) / dt - dde[i])
             if integrate:
                 integral[i] += e_i * dt
             if not acts:
@@ -381,7 +390,7 @@ class TaskSpaceController:
             tau_hat[i] = task_force(e_i, de_i, integral[i], tau_prev[i], kp, kd, ki, kt)
         self._de_prev = de
 
-        tau, tau_raw = actuate(ja, tau_hat, cfg.torque_limit, self._alpha_cmd, self._filtered)
+        tau, tau_raw = actuate(ja, tau_hat, cfg.torque_limit, alpha_cmd, self._filtered)
 
         status = ''
         if degenerate:
