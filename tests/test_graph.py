@@ -1,86 +1,66 @@
-"""Multi-process: the plant and controller nodes as real processes over DDS (issue #4, part).
+"""Multi-process: the simulated graph over DDS, recorded and analysed from its bag (issue #4).
 
-Both executables are started from the colcon install, exactly what `ros2 run` would start, in
-sim time (the plant publishes /clock). The test listens on the controller's own topics. It
-runs inside scripts/test.sh's private loopback-only network namespace.
+``fmtej_sim.graph.run_graph`` starts the installed plant, controller and recorder executables
+(what ``ros2 run`` starts, with the params file it writes), the plant in sim time at half real
+time so that two cores hold the 500 Hz control timer beside the 1 kHz plant. The metrics are
+read from the recorded bag by ``fmtej-analyze``'s own code and compared with the offline
+``fmtej-experiment`` run of the same scenario and controller. It all runs inside
+scripts/test.sh's private loopback-only network namespace.
 """
 
-import math
-from pathlib import Path
-import time
+import json
 
-import numpy as np
 import pytest
 
-rclpy = pytest.importorskip('rclpy')
+pytest.importorskip('rclpy')
 
-from geometry_msgs.msg import PointStamped  # noqa: E402
-from rclpy.context import Context  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
-
+from fmtej_sim.analyze import analyze_bag  # noqa: E402
 from fmtej_sim.experiment import simulate  # noqa: E402
-from fmtej_sim.graph import arm_arguments, start_node, stop_process  # noqa: E402
-from fmtej_sim.presets import build_plant, preset_dict  # noqa: E402
+from fmtej_sim.graph import run_graph  # noqa: E402
 from fmtej_sim.scenario import apply_override, load_scenario  # noqa: E402
 
-INSTALL = Path(__file__).resolve().parents[1] / 'ros2_ws' / 'install'
-TABLE5_ARM = arm_arguments(build_plant(preset_dict('table5')).arm)
+RATE = 500.0         # control rate (Hz), what fmtej-graph runs by default
+TIME_SCALE = 0.5     # simulated seconds per wall second
+
+# (scenario, metric the issue names for it)
+CASES = [('case2', 'steady_state_error_m'), ('case1', 'rms_error_m')]
 
 
-def start(package, name, *ros_args):
-    return start_node(package, name, ros_args)
-DURATION = 30.0
-RATE = 500.0   # control rate (Hz): what this executor holds beside a 1 kHz plant
+def table5_scenario(name):
+    scenario = load_scenario(name)
+    apply_override(scenario, 'plant=table5')
+    scenario['controllers'] = ['fmtej']
+    return scenario
 
 
-@pytest.fixture(scope='module')
-def case2_over_dds():
-    plant = start('fmtej_sim', 'plant_node', '-p', 'preset:=table5', '-p', 'time_scale:=1.0')
-    controller = start('fmtej_controller', 'controller_node', '-p', 'use_sim_time:=true',
-                       '-p', f'control_rate_hz:={RATE}', *TABLE5_ARM)
-    context = Context()
-    rclpy.init(context=context)
-    node = rclpy.create_node('fmtej_graph_probe', context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    series = {'ref': [], 'ee': []}
-    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-    for topic, key in (('fmtej/reference', 'ref'), ('fmtej/end_effector', 'ee')):
-        node.create_subscription(
-            PointStamped, topic, lambda m, k=key: series[k].append(
-                (m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec, m.point.y)), qos)
-    try:
-        deadline = time.monotonic() + 20.0
-        while not (series['ref'] and series['ref'][-1][0] >= DURATION):
-            assert time.monotonic() < deadline + DURATION * 3, 'the graph did not advance'
-            assert plant.poll() is None and controller.poll() is None, 'a node died'
-            executor.spin_once(timeout_sec=0.1)
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
-        logs = stop_process(controller) + stop_process(plant)
-    return series, logs
+@pytest.fixture(scope='module', params=CASES, ids=[c[0] for c in CASES])
+def graph_and_offline(request, tmp_path_factory):
+    name, metric = request.param
+    out = tmp_path_factory.mktemp(name)
+    bag = run_graph(table5_scenario(name), 'fmtej', out, RATE, TIME_SCALE, log=lambda _: None)
+    cols, record = analyze_bag(bag, out / 'analysis', 'bag', trajectory_name=name, plots=False)
+    offline = table5_scenario(name)
+    apply_override(offline, f'control_period={1.0 / RATE}')
+    return name, metric, cols, record, simulate(offline, 'fmtej')[1], out
 
 
-def test_dds_closed_loop_matches_the_offline_steady_state_error(case2_over_dds):
-    series, logs = case2_over_dds
-    ref = dict(series['ref'])
-    pairs = [(t, ref[t] - y) for t, y in series['ee'] if t in ref]
-    t = np.array([p[0] for p in pairs])
-    e = np.array([p[1] for p in pairs])
-    # The controller's 1 kHz timer in sim time drops ticks while it is busy (measured: about
-    # half of them on 2 cores with the plant at 1 kHz beside it); issue #4 still has to
-    # measure which executor holds the rate. The physics below is what must hold.
-    assert len(t) > 0.25 * DURATION * RATE, f'too few control steps seen: {len(t)}\n{logs}'
-    ss_dds = float(np.mean(np.abs(e[t >= t[-1] - 2.0])))
-    scenario = load_scenario('case2')
-    for assignment in ('plant=table5', f'duration={DURATION}', f'control_period={1 / RATE}'):
-        apply_override(scenario, assignment)
-    ss_offline = simulate(scenario, 'fmtej')[1]['steady_state_error_m']
+def test_graph_over_dds_matches_the_offline_experiment(graph_and_offline):
+    name, metric, cols, record, offline, out = graph_and_offline
+    duration = load_scenario(name)['duration']
+    # The loop ran the whole scenario (the plant waited for the controller and the recorder,
+    # then stopped itself at the duration) ...
+    assert record['metrics']['duration_s'] == pytest.approx(duration, abs=0.05)
+    # ... with the controller stepping: dropped timer ticks are integrated over (elapsed dt),
+    # so the physics below does not need every tick, only a working loop.
+    assert record['series']['samples'] > 0.5 * duration * RATE, record['series']
+    dds, ref = record['metrics'][metric], offline[metric]
+    print(f'{name} {metric}: over DDS {dds * 1e3:.3f} mm, offline {ref * 1e3:.3f} mm, '
+          f'{record["series"]["samples"]} control steps')
     # Issue #4: within 1.5x of the offline run or within 0.2 mm of it, whichever is looser.
-    print(f'steady-state error over DDS {ss_dds * 1e3:.3f} mm, offline {ss_offline * 1e3:.3f} mm, '
-          f'{len(t)} control steps in {DURATION:g} s')
-    assert ss_dds <= max(1.5 * ss_offline, ss_offline + 0.2e-3), (ss_dds, ss_offline)
-    assert math.isfinite(ss_dds)
+    assert dds <= max(1.5 * ref, ref + 0.2e-3), (dds, ref)
+    # The run's exact parameters sit beside the bag; the bag knows which law ran.
+    params = (out / 'params.yaml').read_text()
+    assert 'preset: table5' in params and f'trajectory: {name}' in params
+    assert record['controller'] == 'fmtej'
+    assert json.loads((out / 'analysis' / 'bag' / 'metrics.json').read_text())['metrics'][
+        metric] == dds

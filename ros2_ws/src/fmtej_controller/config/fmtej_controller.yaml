@@ -1,16 +1,26 @@
-# Parameters of the fmtej_controller node (the node arrives with issue #4), keyed by node name.
-# Load with:  --ros-args --params-file <share>/fmtej_controller/config/fmtej_controller.yaml
+# Parameters of the fmtej_controller node, keyed by node name. Load with:
+#   --ros-args --params-file <share>/fmtej_controller/config/fmtej_controller.yaml
 #
 # Gains: the paper's Table 4 (rig), fuzzy MTEJ with integrator: kP 40, kI 350, kD 70.
 # (The fixed-integrator variants use kI 100 and 250; plain MTEJ has no integrator.)
 # Sensitivity thresholds of eq. (10): the paper prints "3 m and 30 m/s"; the millimetre reading
-# (0.003 m, 0.03 m/s) is the one that makes kt a real switch (see docs and the paper notes).
+# (0.003 m, 0.03 m/s) is the one that makes kt a real switch (docs/control-laws.md).
+# The arm model is the rig's (fmtej_sim preset `rig`; docs/plant.md argues the numbers).
 fmtej_controller:
   ros__parameters:
-    kp: 40.0                # task-space proportional gain kP, N/m
-    kd: 70.0                # task-space derivative gain kD, N s/m
-    ki: 350.0               # task-space integral gain kI, N/(m s)
-    control_rate_hz: 1000.0 # control timer rate, Hz (1 ms control period)
-    e_max_m: 0.003          # e_max of eq. (10), m
-    de_max_mps: 0.03        # e'_max of eq. (10), m/s
-    torque_limit_nm: 0.5    # shoulder torque saturation, +-N m
+    controller: fmtej         # open_loop, tej, mtej, mtej_i100, mtej_i250 or fmtej
+    trajectory: case2         # case1 (tracking), case2 (point to point) or section5
+    control_rate_hz: 1000.0   # control timer rate, Hz (1 ms control period)
+    kp: 40.0                  # task-space proportional gain kP, N/m
+    kd: 70.0                  # task-space derivative gain kD, N s/m
+    ki: 350.0                 # task-space integral gain kI, N/(m s)
+    e_max_m: 0.003            # e_max of eq. (10), m
+    de_max_mps: 0.03          # e'_max of eq. (10), m/s
+    torque_limit_nm: 0.5      # shoulder torque saturation, +-N m
+    ja_min_m: 0.01            # |det Ja~| below which integral and memory freeze, m
+    filter_cutoff_hz: 100.0   # command low-pass cut-off, Hz (0 = off)
+    stale_timeout_s: 0.05     # older measurements command zero torque, s
+    link_lengths_m: [0.4, 0.4]
+    link_com_m: [0.2, 0.2]
+    link_masses_kg: [0.25, 0.15]
+    link_inertias_kgm2: [0.003445053333333334, 0.002]  # rods; rotor x 14^2 on link 1

@@ -19,6 +19,7 @@ import math
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -65,6 +66,10 @@ class ControllerNode(Node):
         self.declare_parameter('stale_timeout_s', 0.05, ParameterDescriptor(
             description='a measurement older than this commands zero torque (s)',
             floating_point_range=_range(1e-3, 10.0)))
+        self.declare_parameter('watchdog_timeout_s', 0.5, ParameterDescriptor(
+            description='wall-clock seconds without any measurement after which zero torque '
+            'is commanded even when the node clock stands still (sim time with a dead /clock)',
+            floating_point_range=_range(0.01, 60.0)))
         self.declare_parameter('filter_cutoff_hz', 100.0, ParameterDescriptor(
             read_only=True, description='command low-pass cut-off (Hz), 0 = off'))
         for name, default in (('link_lengths_m', [0.4, 0.4]), ('link_com_m', [0.2, 0.2]),
@@ -113,6 +118,11 @@ class ControllerNode(Node):
         self._timing = TimingStats()
         self._timer = self.create_timer(self._period, self._step)
         self._diag_timer = self.create_timer(0.5, self._publish_diagnostics)
+        # On the steady clock: it runs when the node clock (sim time) has stopped.
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._last_input = self._last_tick = steady.now().nanoseconds * 1e-9
+        self._steady = steady
+        self._watchdog = self.create_timer(0.05, self._check_watchdog, clock=steady)
 
     # --- parameters ------------------------------------------------------------------------
 
@@ -149,6 +159,7 @@ class ControllerNode(Node):
 
     def _store(self, msg):
         now = self._now()
+        self._last_input = self._steady.now().nanoseconds * 1e-9
         stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
         for i, name in enumerate(msg.name):
             pos = msg.position[i] if i < len(msg.position) else math.nan
@@ -207,6 +218,7 @@ class ControllerNode(Node):
         now = self._now()
         self._steps += 1
         self._timing.tick(now)
+        self._last_tick = self._steady.now().nanoseconds * 1e-9
         if not self._enabled:
             self._hold('disabled')
             return
@@ -242,6 +254,17 @@ class ControllerNode(Node):
         debug.layout.dim = [MultiArrayDimension(label=k, size=1, stride=1)
                             for k in INTERNAL_NAMES]
         self._debug_pub.publish(debug)
+
+    def _check_watchdog(self):
+        """Zero torque, and say why, when no measurement came for watchdog_timeout_s of wall
+        time: the control step cannot notice that itself if the node clock stopped with the
+        data (a plant that died in sim time)."""
+        now = self._steady.now().nanoseconds * 1e-9
+        quiet, idle = now - self._last_input, now - self._last_tick
+        timeout = self.get_parameter('watchdog_timeout_s').value
+        if quiet > timeout and idle > timeout:   # while steps run, they judge staleness
+            self._hold(f'no measurement for {quiet:.2f} s of wall time')
+            self._publish_diagnostics()
 
     def _publish_diagnostics(self):
         ok = self._status in ('running',)

@@ -9,6 +9,7 @@ In progress (issue #4): not yet covered by a test of its own.
 """
 
 import argparse
+import json
 import os
 from pathlib import Path
 import signal
@@ -16,7 +17,9 @@ import subprocess
 import sys
 import time
 
-from fmtej_sim.presets import build_plant, preset_dict
+import yaml
+
+from fmtej_sim.presets import build_plant
 from fmtej_sim.scenario import (apply_override, initial_state, load_scenario, plant_fields,
                                 ScenarioError, validate)
 
@@ -27,40 +30,74 @@ def executable(package, name):
     return str(Path(get_package_prefix(package)) / 'lib' / package / name)
 
 
-def _floats(values):
-    return '[' + ','.join(repr(float(v)) for v in values) + ']'
+def installed_config(package, filename):
+    """Path of a YAML file installed in ``<share>/<package>/config``."""
+    from ament_index_python.packages import get_package_share_directory
+    return Path(get_package_share_directory(package)) / 'config' / filename
+
+
+def arm_parameters(arm):
+    """The controller node's parameters describing ``arm`` (its model of the rig)."""
+    return {'link_lengths_m': [float(v) for v in arm.lengths],
+            'link_com_m': [float(v) for v in arm.com],
+            'link_masses_kg': [float(v) for v in arm.masses],
+            'link_inertias_kgm2': [float(v) for v in arm.inertias]}
+
+
+def as_arguments(params):
+    """``-p name:=value`` arguments for a {name: value} dict (values as YAML flow text)."""
+    out = []
+    for name, value in params.items():
+        out += ['-p', f'{name}:={value if isinstance(value, str) else json.dumps(value)}']
+    return out
 
 
 def arm_arguments(arm):
-    """The controller node's ``-p`` arguments describing ``arm`` (its model of the rig)."""
-    return ['-p', f'link_lengths_m:={_floats(arm.lengths)}',
-            '-p', f'link_com_m:={_floats(arm.com)}',
-            '-p', f'link_masses_kg:={_floats(arm.masses)}',
-            '-p', f'link_inertias_kgm2:={_floats(arm.inertias)}']
+    """The controller node's ``-p`` arguments describing ``arm``."""
+    return as_arguments(arm_parameters(arm))
 
 
-def node_arguments(scenario, controller, control_rate_hz, time_scale, bag):
-    """The ``--ros-args`` of the three nodes for a validated scenario."""
-    fields = plant_fields(scenario)
-    preset = scenario['plant'] if isinstance(scenario['plant'], str) else \
-        scenario['plant']['preset']
-    if fields != preset_dict(preset):
-        raise ScenarioError('the graph takes a plant preset as it is; plant overrides are '
-                            'not passed to the plant node yet')
+def graph_parameters(scenario, controller, control_rate_hz, time_scale, bag):
+    """{node name: {parameter: value}} of plant, controller and recorder for a scenario.
+
+    Starts from the installed config/fmtej_sim.yaml and config/fmtej_controller.yaml (what the
+    launch files load) and sets what the scenario decides: the plant preset with its overrides
+    (``plant_overrides``), the initial state, the seed, the controller's model of the arm, the
+    law, the trajectory, and sim time for everyone.
+    """
     if not isinstance(scenario['trajectory'], str):
         raise ScenarioError('the controller node takes a paper trajectory by name '
                             '(case1, case2, section5)')
-    params = build_plant(fields)
-    q0, _ = initial_state(scenario, params.arm)
-    arm = params.arm
+    params = {}
+    for package, filename in (('fmtej_sim', 'fmtej_sim.yaml'),
+                              ('fmtej_controller', 'fmtej_controller.yaml')):
+        for node, section in yaml.safe_load(
+                installed_config(package, filename).read_text()).items():
+            params.setdefault(node, {}).update(section['ros__parameters'])
+    spec = scenario['plant']
+    spec = dict(spec) if isinstance(spec, dict) else {'preset': spec}
+    preset = spec.pop('preset')
+    plant = build_plant(plant_fields(scenario))
+    q0, qd0 = initial_state(scenario, plant.arm)
+    params['fmtej_plant'].update(
+        preset=preset, plant_overrides=yaml.safe_dump(spec, default_flow_style=True).strip(),
+        initial_q=[float(v) for v in q0], initial_qd=[float(v) for v in qd0],
+        seed=int(scenario.get('seed', 0)), sim_time=True, time_scale=float(time_scale),
+        wait_for_subscribers=2)     # the controller and the recorder
+    params['fmtej_controller'].update(
+        use_sim_time=True, controller=controller, trajectory=scenario['trajectory'],
+        control_rate_hz=float(control_rate_hz), torque_limit_nm=float(min(plant.torque_limit)),
+        **arm_parameters(plant.arm))
+    params['fmtej_recorder'].update(use_sim_time=True, bag_path=str(bag))
+    return params
 
-    plant = ['-p', f'preset:={preset}', '-p', f'initial_q:={_floats(q0)}',
-             '-p', f'seed:={int(scenario.get("seed", 0))}', '-p', f'time_scale:={time_scale}']
-    control = ['-p', 'use_sim_time:=true', '-p', f'controller:={controller}',
-               '-p', f'trajectory:={scenario["trajectory"]}',
-               '-p', f'control_rate_hz:={float(control_rate_hz)}', *arm_arguments(arm)]
-    record = ['-p', 'use_sim_time:=true', '-p', f'bag_path:={bag}']
-    return plant, control, record
+
+def write_params_file(params, path):
+    """Write {node: {parameter: value}} as a ROS 2 params file (``node: ros__parameters:``)."""
+    Path(path).write_text(yaml.safe_dump(
+        {node: {'ros__parameters': values} for node, values in params.items()},
+        sort_keys=False))
+    return path
 
 
 def start_node(package, name, args, stdout=subprocess.PIPE):
@@ -85,49 +122,47 @@ def stop_process(proc, sig=signal.SIGINT, timeout=15.0):
 
 
 def run_graph(scenario, controller, out, control_rate_hz=500.0, time_scale=1.0, log=print):
-    """Start plant, controller and recorder; stop at the duration; return the bag path."""
-    import rclpy
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from rosgraph_msgs.msg import Clock
+    """Start plant, controller and recorder; stop at the duration; return the bag path.
 
+    The plant holds at t = 0 until the controller and the recorder have matched its
+    joint_states, and ends itself at the scenario's duration (``stop_after_s``); then the
+    recorder is stopped first (it drains what was delivered and closes the bag) and the
+    controller after it. Nothing here spins a ROS node, so the graph keeps the CPU.
+    """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     bag = out / 'bag'
     if bag.exists():
         raise ScenarioError(f'{bag} exists: choose another --out or remove it')
-    plant_args, control_args, record_args = node_arguments(scenario, controller,
-                                                           control_rate_hz, time_scale, bag)
-    logs = {name: open(out / f'{name}.log', 'w') for name in ('plant', 'controller', 'recorder')}
-
-    # The recorder and controller first, so they see the plant's first messages.
-    procs = {'recorder': start_node('fmtej_sim', 'recorder_node', record_args,
-                                    logs['recorder']),
-             'controller': start_node('fmtej_controller', 'controller_node', control_args,
-                                      logs['controller'])}
-    time.sleep(1.0)
-    procs['plant'] = start_node('fmtej_sim', 'plant_node', plant_args, logs['plant'])
-    rclpy.init()
-    node = rclpy.create_node('fmtej_graph')
-    now = [0.0]
-    node.create_subscription(Clock, '/clock', lambda m: now.__setitem__(
-        0, m.clock.sec + 1e-9 * m.clock.nanosec), QoSProfile(
-        depth=10, reliability=ReliabilityPolicy.RELIABLE))
     duration = float(scenario['duration'])
+    params = graph_parameters(scenario, controller, control_rate_hz, time_scale, bag)
+    params['fmtej_plant']['stop_after_s'] = duration
+    args = ['--params-file', str(write_params_file(params, out / 'params.yaml'))]
+    logs = {name: open(out / f'{name}.log', 'w') for name in ('plant', 'controller', 'recorder')}
+    procs = {}
     wall = time.monotonic()
     try:
-        while now[0] < duration:
-            for name, proc in procs.items():
-                if proc.poll() is not None:
-                    raise RuntimeError(f'{name} node exited ({proc.returncode}); see '
+        procs['recorder'] = start_node('fmtej_sim', 'recorder_node', args, logs['recorder'])
+        procs['controller'] = start_node('fmtej_controller', 'controller_node', args,
+                                         logs['controller'])
+        procs['plant'] = start_node('fmtej_sim', 'plant_node', args, logs['plant'])
+        limit = 60.0 + 5.0 * duration / time_scale
+        while procs['plant'].poll() is None:
+            for name in ('recorder', 'controller'):
+                if procs[name].poll() is not None:
+                    raise RuntimeError(f'{name} node exited ({procs[name].returncode}); see '
                                        f'{out / (name + ".log")}')
-            if time.monotonic() - wall > 30.0 + 5.0 * duration / time_scale:
-                raise RuntimeError(f'sim time stuck at {now[0]:.3f} s')
-            rclpy.spin_once(node, timeout_sec=0.1)
+            if time.monotonic() - wall > limit:
+                raise RuntimeError(f'the plant did not reach {duration:g} s of sim time in '
+                                   f'{limit:g} s; see {out / "plant.log"}')
+            time.sleep(0.1)
+        if procs['plant'].returncode != 0:
+            raise RuntimeError(f'plant node exited ({procs["plant"].returncode}); see '
+                               f'{out / "plant.log"}')
     finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
         for name in ('recorder', 'controller', 'plant'):
-            stop_process(procs[name])
+            if name in procs:
+                stop_process(procs[name])
         for handle in logs.values():
             handle.close()
     log(f'graph ran {duration:g} s of sim time in {time.monotonic() - wall:.1f} s; bag {bag}')

@@ -8,10 +8,15 @@ true state on ``sim/ground_truth``. In sim time (``sim_time: true``) it also pub
 not the result; the other nodes then run with ``use_sim_time``.
 
 Subscribes ``effort_controller/commands`` (std_msgs/Float64MultiArray, [shoulder torque N m]).
+
+The plant is a preset of :mod:`fmtej_sim.presets` (``preset``) with ``plant_overrides``, a YAML
+mapping of PlantParams fields in the scenario-file format (``{viscous: [0.0, 0.01], arm:
+{masses: [0.5, 0.5]}}``), so a scenario's plant runs here as it runs offline.
 """
 
 import math
 
+import rclpy
 from rclpy.clock import Clock, ClockType
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.node import Node
@@ -20,12 +25,26 @@ from rclpy.time import Time
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
+import yaml
 
 from fmtej_controller.node_runner import run_node
 from fmtej_sim.plant import Plant
-from fmtej_sim.presets import build_plant, preset_dict, preset_names
+from fmtej_sim.presets import build_plant, preset_names
+from fmtej_sim.scenario import plant_fields
 
 JOINT_NAMES = ('shoulder', 'elbow')
+
+
+def _mapping(text):
+    """The ``plant_overrides`` YAML text as a dict, or a ValueError saying what is wrong."""
+    try:
+        value = yaml.safe_load(text) or {}
+    except yaml.YAMLError as exc:
+        raise ValueError(f'plant_overrides is not valid YAML: {exc}') from None
+    if not isinstance(value, dict) or 'preset' in value:
+        raise ValueError('plant_overrides must be a YAML mapping of plant fields (the preset '
+                         f'comes from the preset parameter), got {text!r}')
+    return value
 
 
 class PlantNode(Node):
@@ -36,8 +55,13 @@ class PlantNode(Node):
         ro = dict(read_only=True)
         self.declare_parameter('preset', 'rig', ParameterDescriptor(
             description=f'plant preset: {", ".join(preset_names())}', **ro))
+        self.declare_parameter('plant_overrides', '{}', ParameterDescriptor(
+            description='YAML mapping of plant fields over the preset (scenario format)',
+            **ro))
         self.declare_parameter('initial_q', [-0.68, 1.57], ParameterDescriptor(
-            description='initial joint angles (rad), at rest', **ro))
+            description='initial joint angles (rad)', **ro))
+        self.declare_parameter('initial_qd', [0.0, 0.0], ParameterDescriptor(
+            description='initial joint rates (rad/s)', **ro))
         self.declare_parameter('seed', 0, ParameterDescriptor(
             description='measurement-noise seed', **ro))
         self.declare_parameter('rate_hz', 1000.0, ParameterDescriptor(
@@ -48,20 +72,32 @@ class PlantNode(Node):
         self.declare_parameter('time_scale', 1.0, ParameterDescriptor(
             description='simulated seconds per wall second in sim time', **ro,
             floating_point_range=[FloatingPointRange(from_value=0.01, to_value=100.0)]))
+        self.declare_parameter('wait_for_subscribers', 0, ParameterDescriptor(
+            description='hold the simulation at t = 0 until joint_states has this many '
+            'matched subscriptions and the effort command a matched publisher (0: start '
+            'at once); so a graph sees the run from its first step', **ro))
+        self.declare_parameter('stop_after_s', 0.0, ParameterDescriptor(
+            description='end the process once the simulation reaches this time (s; 0: run '
+            'until stopped); how fmtej-graph runs a scenario for its duration', **ro,
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1e6)]))
         gp = self.get_parameter
         preset = gp('preset').value
-        params = build_plant(preset_dict(preset))
+        params = build_plant(plant_fields(
+            {'plant': {'preset': preset, **_mapping(gp('plant_overrides').value)}}))
         if params.arm.n != 2 or params.arm.active != (0,):
             raise ValueError('the plant node serves the 2-link rig: shoulder active, elbow '
                              'passive')
-        self._plant = Plant(params, list(gp('initial_q').value), seed=int(gp('seed').value))
+        self._plant = Plant(params, list(gp('initial_q').value), list(gp('initial_qd').value),
+                            seed=int(gp('seed').value))
         self._dt = 1.0 / gp('rate_hz').value
         self._sim_time = bool(gp('sim_time').value)
         self._command = [0.0]
         self._commands_received = 0
+        self._waiting_for = int(gp('wait_for_subscribers').value)
+        self._stop_after = float(gp('stop_after_s').value)
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        self.create_subscription(Float64MultiArray, 'effort_controller/commands',
-                                 self._on_command, reliable)
+        self._command_sub = self.create_subscription(
+            Float64MultiArray, 'effort_controller/commands', self._on_command, reliable)
         self._shoulder_pub = self.create_publisher(JointState, 'joint_states',
                                                    qos_profile_sensor_data)
         self._elbow_pub = self.create_publisher(JointState, 'vision/joint_states',
@@ -90,7 +126,21 @@ class PlantNode(Node):
             return Time(nanoseconds=int(round(self._plant.t * 1e9))).to_msg()
         return self.get_clock().now().to_msg()
 
+    def _ready(self):
+        """False while the graph this plant waits for is not matched yet."""
+        if self._waiting_for <= 0:
+            return True
+        if (self._shoulder_pub.get_subscription_count() < self._waiting_for
+                or self._command_sub.get_publisher_count() < 1):
+            return False
+        self.get_logger().info(f'{self._waiting_for} joint_states subscription(s) and a '
+                               'command publisher matched: starting the simulation')
+        self._waiting_for = 0
+        return True
+
     def _step(self):
+        if not self._ready():
+            return
         applied = self._plant.step(self._command, self._dt)
         stamp = self._stamp()
         if self._clock_pub is not None:
@@ -105,6 +155,11 @@ class PlantNode(Node):
                          (truth, self._truth_pub)):
             msg.header.stamp = stamp
             pub.publish(msg)
+        if self._stop_after and self._plant.t >= self._stop_after - 0.5 * self._dt:
+            self.get_logger().info(f'reached stop_after_s = {self._stop_after:g} s after '
+                                   f'{self._commands_received} commands: stopping')
+            self._timer.cancel()
+            rclpy.try_shutdown(context=self.context)
 
 
 def main(args=None):

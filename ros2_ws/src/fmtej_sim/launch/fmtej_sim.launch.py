@@ -1,34 +1,61 @@
-"""Launch file of fmtej_sim (a placeholder: its nodes arrive with issue #4).
+"""The simulated closed loop: plant (sim time), controller and recorder.
 
-For now it starts nothing; it logs where the package's parameter file is installed.
-On a ROS 2 Jazzy install (the rig, the Docker image):
+On a ROS 2 Jazzy install (the rig's PC, the Docker image)::
 
-    ros2 launch fmtej_sim fmtej_sim.launch.py
+    ros2 launch fmtej_sim fmtej_sim.launch.py preset:=table5 controller:=fmtej \\
+        trajectory:=case2 bag_path:=/tmp/case2_bag
 
-The PyPI wheel environment of scripts/bootstrap.sh has no launch package, so the imports
-below are guarded: the file still imports there (tests check it) and only
-generate_launch_description() needs launch.
+Arguments: ``preset`` (rig or table5; table5 also loads config/table5.yaml, the controller's
+model of that arm), ``controller``, ``trajectory``, ``control_rate_hz``, ``time_scale``,
+``bag_path`` (empty: no recorder). Parameters come from the installed config/fmtej_sim.yaml
+and fmtej_controller's config/fmtej_controller.yaml. The wheel environment has no launch
+package; there ``fmtej-graph`` starts the same nodes with the same files. The imports are
+guarded so that this file still imports there (tests parse and import it).
 """
 
 try:
     from launch import LaunchDescription
-    from launch.actions import LogInfo
-    from launch.substitutions import PathJoinSubstitution
+    from launch.actions import DeclareLaunchArgument, OpaqueFunction
+    from launch.substitutions import LaunchConfiguration
+    from launch_ros.actions import Node
     from launch_ros.substitutions import FindPackageShare
 except ImportError:  # no launch / launch_ros wheels on PyPI
     LaunchDescription = None
 
-PACKAGE = 'fmtej_sim'
+ARGUMENTS = {'preset': 'rig', 'controller': 'fmtej', 'trajectory': 'case2',
+             'control_rate_hz': '500.0', 'time_scale': '1.0', 'bag_path': ''}
+
+
+def _nodes(context):
+    arg = {name: LaunchConfiguration(name).perform(context) for name in ARGUMENTS}
+    sim = FindPackageShare('fmtej_sim').perform(context) + '/config/'
+    control = FindPackageShare('fmtej_controller').perform(context) + '/config/'
+    files = [sim + 'fmtej_sim.yaml', control + 'fmtej_controller.yaml']
+    if arg['preset'] == 'table5':
+        files.append(sim + 'table5.yaml')
+    nodes = [
+        Node(package='fmtej_sim', executable='plant_node', output='screen',
+             parameters=[*files, {'preset': arg['preset'], 'sim_time': True,
+                                  'time_scale': float(arg['time_scale'])}]),
+        Node(package='fmtej_controller', executable='controller_node', output='screen',
+             parameters=[*files, {'use_sim_time': True, 'controller': arg['controller'],
+                                  'trajectory': arg['trajectory'],
+                                  'control_rate_hz': float(arg['control_rate_hz'])}]),
+    ]
+    if arg['bag_path']:
+        nodes.append(Node(package='fmtej_sim', executable='recorder_node', output='screen',
+                          parameters=[*files, {'use_sim_time': True,
+                                               'bag_path': arg['bag_path']}]))
+    return nodes
 
 
 def generate_launch_description():
-    """Return the launch description: for now a single LogInfo, no nodes."""
+    """Declare the arguments, then start the nodes they choose."""
     if LaunchDescription is None:
         raise RuntimeError(
             'launching needs the ROS 2 launch and launch_ros packages (ros-jazzy-launch-ros on '
-            'Ubuntu); they have no PyPI wheels, so use a ROS 2 Jazzy install or the Docker image')
-    params = PathJoinSubstitution([FindPackageShare(PACKAGE), 'config', PACKAGE + '.yaml'])
-    return LaunchDescription([
-        LogInfo(msg=[PACKAGE + ': no nodes yet (they arrive with issue #4); parameters: ',
-                     params]),
-    ])
+            'Ubuntu); they have no PyPI wheels, so use a ROS 2 Jazzy install, the Docker image, '
+            'or fmtej-graph in the wheel environment')
+    return LaunchDescription(
+        [DeclareLaunchArgument(name, default_value=value) for name, value in ARGUMENTS.items()]
+        + [OpaqueFunction(function=_nodes)])
