@@ -31,6 +31,7 @@ setup(
             'fmtej-graph = fmtej_sim.graph:main',
             'recorder_node = fmtej_sim.recorder_node:main',
             'fmtej-analyze = fmtej_sim.analyze:main',
+            'fmtej-bench-graph = fmtej_sim.bench_graph:main',
         ],
     },
 )

@@ -1,10 +1,12 @@
 """The ``main()`` of every fmtej node: init, spin, clean shutdown (demos' Jazzy idiom).
 
 Every node started this way has a read-only ``executor`` parameter choosing what spins it:
-``single_threaded`` (the default), ``multi_threaded`` or ``events``
+``auto`` (the default), ``single_threaded``, ``multi_threaded`` or ``events``
 (``rclpy.experimental.EventsExecutor``). ``fmtej-bench-graph`` measures which holds the
-control rate; the events executor does not run timers on sim time (measured: a sim-time
-timer under it never fired), so it is refused with ``use_sim_time``.
+control rate: the events executor, by far (docs/architecture.md has the table). But its timers
+do not run on sim time (rclcpp issue #2457: the TimersManager has no sim clock; measured here:
+a sim-time timer under it never fired), so ``auto`` is ``events`` on the system clock and
+``single_threaded`` with ``use_sim_time``, and ``events`` with ``use_sim_time`` is refused.
 """
 
 import sys
@@ -14,11 +16,13 @@ import rclpy
 from rclpy.executors import (ExternalShutdownException, MultiThreadedExecutor,
                              SingleThreadedExecutor)
 
-EXECUTORS = ('single_threaded', 'multi_threaded', 'events')
+EXECUTORS = ('auto', 'single_threaded', 'multi_threaded', 'events')
 
 
 def make_executor(name, use_sim_time=False):
     """The executor called ``name`` (one of :data:`EXECUTORS`)."""
+    if name == 'auto':
+        name = 'single_threaded' if use_sim_time else 'events'
     if name == 'single_threaded':
         return SingleThreadedExecutor()
     if name == 'multi_threaded':
@@ -43,12 +47,15 @@ def run_node(node_class, args=None):
     try:
         node = node_class()
         if not node.has_parameter('executor'):
-            node.declare_parameter('executor', 'single_threaded', ParameterDescriptor(
+            node.declare_parameter('executor', 'auto', ParameterDescriptor(
                 read_only=True, description='what spins the node: ' + ', '.join(EXECUTORS)))
         executor = make_executor(node.get_parameter('executor').value,
                                  node.get_parameter('use_sim_time').value)
         executor.add_node(node)
-        executor.spin()
+        # EventsExecutor.spin() ran the controller's 1 ms timer twice in 2 s here (rclpy
+        # Jazzy, measured); its spin_once() in a loop runs it at the rate. Same loop for all.
+        while rclpy.ok(context=node.context):
+            executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ValueError as exc:

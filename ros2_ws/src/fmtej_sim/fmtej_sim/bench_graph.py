@@ -1,0 +1,96 @@
+"""``fmtej-bench-graph``: does the controller node hold its timer rate, and with what latency?
+
+For each executor and control rate it starts the plant node in real time (1 kHz, rig preset)
+and the controller node as processes, lets them run, and reads the controller's own timing
+figures from its last ``/diagnostics`` message (:class:`fmtej_controller.controller_node.
+TimingStats`): the achieved rate, the period's std, p99 and max, and the state-to-command
+latency (command publication minus the shoulder measurement's stamp) p50 and p99. Real time,
+not sim time: jitter is a wall-clock property (and the events executor runs no sim-time
+timers). A benchmark, not a test: it prints figures and asserts nothing. Run it under
+scripts/isolate.sh (it starts ROS processes).
+"""
+
+import argparse
+import sys
+import time
+
+from fmtej_controller.node_runner import EXECUTORS
+from fmtej_sim.graph import start_node, stop_process
+
+COLUMNS = ('rate_hz', 'period_std_ms', 'period_p99_ms', 'period_max_ms',
+           'shoulder_latency_p50_ms', 'shoulder_latency_p99_ms')
+
+
+def measure(executor, rate_hz, seconds):
+    """{diagnostic key: float} of one run, or raise RuntimeError with the nodes' output."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    controller = start_node('fmtej_controller', 'controller_node', [
+        '-p', f'executor:={executor}', '-p', f'control_rate_hz:={rate_hz}'])
+    plant = start_node('fmtej_sim', 'plant_node', ['-p', 'sim_time:=false',
+                                                   '-p', f'executor:={executor}'])
+    context = Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node('fmtej_bench_graph', context=context)
+    last = {}
+
+    def on_diagnostics(msg):
+        for status in msg.status:
+            if status.name == 'fmtej_controller' and status.message == 'running':
+                last.clear()
+                last.update({kv.key: kv.value for kv in status.values})
+
+    node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics,
+                             QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    try:
+        # Warm up until the loop runs, then measure over a fresh window of ``seconds``.
+        deadline = time.monotonic() + 30.0
+        while not last:
+            if time.monotonic() > deadline or controller.poll() is not None:
+                raise RuntimeError('the loop did not start:\n' + stop_process(controller)
+                                   + stop_process(plant))
+            executor.spin_once(timeout_sec=0.1)
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.1)
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+        stop_process(controller)
+        stop_process(plant)
+    return {key: float(value) for key, value in last.items() if key != 'controller'}
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(prog='fmtej-bench-graph', description=__doc__.split('\n')[0])
+    parser.add_argument('--executors', nargs='+', default=[e for e in EXECUTORS if e != 'auto'],
+                        choices=EXECUTORS)
+    parser.add_argument('--rates', nargs='+', type=float, default=[500.0, 1000.0])
+    parser.add_argument('--seconds', type=float, default=8.0,
+                        help='measuring time per run after the loop has started (s); the '
+                        'controller keeps its last 2000 periods')
+    args = parser.parse_args(argv)
+    print('controller node timer beside a real-time 1 kHz plant node (rig preset), '
+          'figures from the controller\'s /diagnostics (last 2000 periods)')
+    print(f'{"executor":16s} {"nominal":>8s} ' + ' '.join(f'{c:>24s}' for c in COLUMNS))
+    for executor in args.executors:
+        for rate in args.rates:
+            try:
+                figures = measure(executor, rate, args.seconds)
+            except RuntimeError as exc:
+                print(f'{executor:16s} {rate:8.0f} failed: {exc}', file=sys.stderr)
+                continue
+            print(f'{executor:16s} {rate:8.0f} ' + ' '.join(
+                f'{figures.get(c, float("nan")):24.3f}' for c in COLUMNS), flush=True)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
