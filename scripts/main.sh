@@ -1,22 +1,24 @@
 #!/usr/bin/env bash
-# THE main job: the offline experiment on the paper's case 2, every controller.
+# THE main job: the simulated ROS 2 closed loop of the paper's case 2 with the fuzzy MTEJ,
+# recorded to a bag and analysed.
 #
-#   bash scripts/main.sh [EXPERIMENT-ARG...]   e.g.  bash scripts/main.sh --plant table5
+#   bash scripts/main.sh [GRAPH-ARG...]   e.g.  bash scripts/main.sh --scenario case1 --plant table5
 #
 # Bootstraps (.venv from requirements.txt, colcon build of ros2_ws; fast when current), then
-# runs the installed `fmtej-experiment` console script of fmtej_sim (what
-# `ros2 run fmtej_sim fmtej-experiment` would run) inside scripts/isolate.sh with
+# runs the installed `fmtej-graph` console script of fmtej_sim inside scripts/isolate.sh with
 # scripts/env.sh sourced, from the repository root:
 #
-#   fmtej-experiment --scenario case2 --controller all --out results/case2 [EXPERIMENT-ARG...]
+#   fmtej-graph --scenario case2 --controller fmtej [GRAPH-ARG...]
 #
-# It leaves results/case2/<controller>/{timeseries.csv,metrics.json,*.png} and
-# results/case2/summary.md. Later issues replace this with the simulated ROS 2 closed loop.
+# which starts plant_node (sim time), controller_node and recorder_node as processes, runs the
+# scenario's duration, and leaves results/graph/<scenario>-<controller>-<date-time>/ with the
+# bag (MCAP), params.yaml, the node logs and analysis/bag/{timeseries.csv,metrics.json,*.png}.
+# Later arguments win (--scenario, --controller, --plant, --duration, --out, ...).
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd -P)
 cd "$root"
 bash scripts/bootstrap.sh
 exec bash scripts/isolate.sh bash -c '
   source scripts/env.sh || exit 1
-  fmtej_run fmtej_sim fmtej-experiment --scenario case2 --controller all --out results/case2 "$@"
+  fmtej_run fmtej_sim fmtej-graph --scenario case2 --controller fmtej "$@"
 ' fmtej-main "$@"

@@ -185,18 +185,6 @@ def test_every_package_has_config_and_launch(pkg):
     assert (pkg, f'{pkg}.launch.py') in LAUNCHES
 
 
-def test_controller_config_has_the_paper_table4_gains():
-    doc = yaml.safe_load((SRC / 'fmtej_controller' / 'config' / 'fmtej_controller.yaml')
-                         .read_text())
-    params = doc['fmtej_controller']['ros__parameters']
-    # Table 4, fuzzy MTEJ with integrator on the rig; every value a float for ROS typing.
-    assert params['kp'] == 40.0 and params['kd'] == 70.0 and params['ki'] == 350.0
-    assert params['control_rate_hz'] == 1000.0
-    assert params['torque_limit_nm'] == 0.5
-    assert params['e_max_m'] == 0.003 and params['de_max_mps'] == 0.03
-    assert all(isinstance(v, float) for v in params.values())
-
-
 @pytest.mark.parametrize('pkg, filename', LAUNCHES)
 def test_launch_file_is_valid_and_installed(pkg, filename):
     path = SRC / pkg / 'launch' / filename

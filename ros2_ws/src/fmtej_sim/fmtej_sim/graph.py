@@ -1,11 +1,14 @@
 """``fmtej-graph``: run the simulated ROS 2 graph of a scenario, record it, analyse the bag.
 
-The wheel environment has no ``ros2 launch``, so this starts the nodes as processes (the
-installed executables, what ``ros2 run`` starts): ``plant_node`` in sim time, ``controller_node``
-with ``use_sim_time`` and ``recorder_node`` writing ``OUT/bag``. It stops them once the plant's
-``/clock`` has reached the scenario's duration (recorder first, so nothing it received is lost),
-then runs ``fmtej-analyze`` on the bag into ``OUT/analysis``. Run it under scripts/isolate.sh.
-In progress (issue #4): not yet covered by a test of its own.
+The wheel environment has no ``ros2 launch``, so this is its launcher: it starts the nodes as
+processes (the installed executables, what ``ros2 run`` starts), each with ``--params-file
+OUT/params.yaml``, which it writes from the installed config/fmtej_sim.yaml and
+config/fmtej_controller.yaml (what the launch files load) plus what the scenario decides:
+``plant_node`` in sim time, ``controller_node`` with ``use_sim_time``, ``recorder_node``
+writing ``OUT/bag``. The plant holds at t = 0 until controller and recorder are matched, and
+ends itself at the scenario's duration; the recorder is stopped next (it drains and closes the
+bag), then the controller. ``fmtej-analyze`` then writes OUT/analysis. Node output goes to
+OUT/<node>.log. Run it under scripts/isolate.sh (scripts/main.sh does).
 """
 
 import argparse
@@ -121,7 +124,7 @@ def stop_process(proc, sig=signal.SIGINT, timeout=15.0):
     return proc.stdout.read() if proc.stdout is not None else ''
 
 
-def run_graph(scenario, controller, out, control_rate_hz=500.0, time_scale=1.0, log=print):
+def run_graph(scenario, controller, out, control_rate_hz=500.0, time_scale=0.5, log=print):
     """Start plant, controller and recorder; stop at the duration; return the bag path.
 
     The plant holds at t = 0 until the controller and the recorder have matched its
@@ -176,11 +179,17 @@ def main(argv=None):
     parser.add_argument('--controller', default='fmtej')
     parser.add_argument('--duration', type=float)
     parser.add_argument('--control-rate', type=float, default=500.0,
-                        help='controller timer rate (Hz); 500 is what one Python executor '
-                             'holds beside the 1 kHz plant on 2 cores')
-    parser.add_argument('--time-scale', type=float, default=1.0)
-    parser.add_argument('--out', default='results/graph')
+                        help='controller timer rate (Hz); default 500: what the sim-time '
+                             'executor holds beside the 1 kHz plant on 2 cores (docs)')
+    parser.add_argument('--time-scale', type=float, default=0.5,
+                        help='simulated seconds per wall second (default 0.5, so that two '
+                             'cores keep up with plant, controller and recorder)')
+    parser.add_argument('--out', help='output folder (must not hold a bag yet); default '
+                        'results/graph/<scenario>-<controller>-<date-time>')
     args = parser.parse_args(argv)
+    if args.out is None:
+        args.out = str(Path('results') / 'graph' / '-'.join(
+            (Path(args.scenario).stem, args.controller, time.strftime('%Y%m%d-%H%M%S'))))
     try:
         scenario = load_scenario(args.scenario)
         if args.plant:
@@ -195,8 +204,10 @@ def main(argv=None):
         print(f'fmtej-graph: {exc}', file=sys.stderr)
         return 2
     from fmtej_sim import analyze
-    return analyze.main([str(bag), '--out', str(Path(args.out) / 'analysis'),
-                         '--trajectory', scenario['trajectory']])
+    status = analyze.main([str(bag), '--out', str(Path(args.out) / 'analysis'),
+                           '--trajectory', scenario['trajectory']])
+    print(f'fmtej-graph: bag, params.yaml, node logs and analysis/ in {args.out}')
+    return status
 
 
 if __name__ == '__main__':
