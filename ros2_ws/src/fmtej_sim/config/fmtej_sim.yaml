@@ -16,6 +16,8 @@ fmtej_plant:
     sim_time: true              # publish /clock; the other nodes then run with use_sim_time
     time_scale: 1.0             # simulated seconds per wall second (sim time only)
     wait_for_subscribers: 0     # hold at t = 0 until this many joint_states readers match
+    elbow_rate_hz: 0.0          # elbow samples on vision/joint_states, Hz (0: every step)
+    elbow_latency_s: 0.0        # sample-to-publication delay of the elbow, s
 fmtej_recorder:
   ros__parameters:
     # bag_path is per run and has no default: -p bag_path:=<new folder>

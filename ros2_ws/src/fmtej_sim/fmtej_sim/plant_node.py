@@ -14,6 +14,7 @@ mapping of PlantParams fields in the scenario-file format (``{viscous: [0.0, 0.0
 {masses: [0.5, 0.5]}}``), so a scenario's plant runs here as it runs offline.
 """
 
+from collections import deque
 import math
 
 import rclpy
@@ -76,6 +77,14 @@ class PlantNode(Node):
             description='hold the simulation at t = 0 until joint_states has this many '
             'matched subscriptions and the effort command a matched publisher (0: start '
             'at once); so a graph sees the run from its first step', **ro))
+        self.declare_parameter('elbow_rate_hz', 0.0, ParameterDescriptor(
+            description='rate of the elbow samples on vision/joint_states (Hz; 0: every '
+            'step), like a camera frame rate', **ro,
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=10000.0)]))
+        self.declare_parameter('elbow_latency_s', 0.0, ParameterDescriptor(
+            description='delay from an elbow sample (its stamp) to its publication (s), '
+            'like a camera pipeline', **ro,
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1.0)]))
         self.declare_parameter('stop_after_s', 0.0, ParameterDescriptor(
             description='end the process once the simulation reaches this time (s; 0: run '
             'until stopped); how fmtej-graph runs a scenario for its duration', **ro,
@@ -95,6 +104,11 @@ class PlantNode(Node):
         self._commands_received = 0
         self._waiting_for = int(gp('wait_for_subscribers').value)
         self._stop_after = float(gp('stop_after_s').value)
+        rate = gp('elbow_rate_hz').value
+        self._elbow_every = max(1, round(gp('rate_hz').value / rate)) if rate > 0 else 1
+        self._elbow_latency = float(gp('elbow_latency_s').value)
+        self._elbow_queue = deque()     # (sample time s, JointState) not yet published
+        self._steps = 0
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self._command_sub = self.create_subscription(
             Float64MultiArray, 'effort_controller/commands', self._on_command, reliable)
@@ -148,13 +162,19 @@ class PlantNode(Node):
         q, qd = self._plant.measure()
         shoulder = JointState(name=['shoulder'], position=[q[0]], velocity=[qd[0]],
                               effort=[applied[0]])
-        elbow = JointState(name=['elbow'], position=[q[1]], velocity=[qd[1]])
         truth = JointState(name=list(JOINT_NAMES), position=list(self._plant.q),
                            velocity=list(self._plant.qd), effort=[applied[0], 0.0])
-        for msg, pub in ((shoulder, self._shoulder_pub), (elbow, self._elbow_pub),
-                         (truth, self._truth_pub)):
+        for msg, pub in ((shoulder, self._shoulder_pub), (truth, self._truth_pub)):
             msg.header.stamp = stamp
             pub.publish(msg)
+        self._steps += 1
+        if self._steps % self._elbow_every == 0:
+            elbow = JointState(name=['elbow'], position=[q[1]], velocity=[qd[1]])
+            elbow.header.stamp = stamp          # the sample's time, published later
+            self._elbow_queue.append((self._plant.t, elbow))
+        queue = self._elbow_queue
+        while queue and queue[0][0] <= self._plant.t - self._elbow_latency + 1e-9:
+            self._elbow_pub.publish(queue.popleft()[1])
         if self._stop_after and self._plant.t >= self._stop_after - 0.5 * self._dt:
             self.get_logger().info(f'reached stop_after_s = {self._stop_after:g} s after '
                                    f'{self._commands_received} commands: stopping')
