@@ -1,0 +1,90 @@
+<?xml version="1.0"?>
+<!-- The rig's planar 2-link arm: shoulder driven (Faulhaber 2342L012 + 14:1 gearhead), elbow
+     passive, a camera marker at each link end. Numbers: fmtej_sim preset `rig` (docs/plant.md);
+     tests/test_urdf.py checks them and the forward kinematics against fmtej_controller.arm.
+     The arm moves in the x-y plane of base_link; both joints turn about z; a link's x axis
+     runs along it, so q = 0 is the arm stretched along x (the core's convention).
+     Used by robot_state_publisher from joint_states (shoulder) and vision/joint_states (elbow). -->
+<robot name="fmtej_arm">
+  <material name="grey"><color rgba="0.6 0.6 0.6 1"/></material>
+  <material name="base_marker"><color rgba="0 0 1 1"/></material>
+  <material name="elbow_marker"><color rgba="0 1 0 1"/></material>
+  <material name="tip_marker"><color rgba="1 0 0 1"/></material>
+
+  <link name="base_link">
+    <visual><geometry><cylinder radius="0.03" length="0.02"/></geometry><material name="grey"/></visual>
+  </link>
+
+  <joint name="shoulder" type="revolute">
+    <parent link="base_link"/>
+    <child link="link1"/>
+    <origin xyz="0 0 0.02" rpy="0 0 0"/>
+    <axis xyz="0 0 1"/>
+    <!-- torque at the joint: the controller's torque_limit_nm; speed: 5900 rpm / 14 -->
+    <limit lower="-3.14159" upper="3.14159" effort="0.5" velocity="44.1"/>
+    <dynamics damping="0.01" friction="0.05"/>
+  </joint>
+
+  <link name="link1">
+    <visual>
+      <origin xyz="0.2 0 0" rpy="0 0 0"/>
+      <geometry><box size="0.4 0.02 0.005"/></geometry>
+      <material name="grey"/>
+    </visual>
+    <inertial>
+      <origin xyz="0.2 0 0" rpy="0 0 0"/>
+      <mass value="0.25"/>
+      <!-- izz about the centre of mass: the rod (0.25 * 0.4^2 / 12) plus the rotor reflected
+           through the gearhead (5.7e-7 kg m^2 * 14^2), as the preset has it -->
+      <inertia ixx="1e-5" ixy="0" ixz="0" iyy="0.003333" iyz="0" izz="0.003445053333333334"/>
+    </inertial>
+  </link>
+
+  <joint name="elbow" type="continuous">
+    <parent link="link1"/>
+    <child link="link2"/>
+    <origin xyz="0.4 0 0.01" rpy="0 0 0"/>
+    <axis xyz="0 0 1"/>
+    <dynamics damping="0.005" friction="0"/>
+  </joint>
+
+  <link name="link2">
+    <visual>
+      <origin xyz="0.2 0 0" rpy="0 0 0"/>
+      <geometry><box size="0.4 0.02 0.005"/></geometry>
+      <material name="grey"/>
+    </visual>
+    <inertial>
+      <origin xyz="0.2 0 0" rpy="0 0 0"/>
+      <mass value="0.15"/>
+      <inertia ixx="1e-5" ixy="0" ixz="0" iyy="0.002" iyz="0" izz="0.002"/>
+    </inertial>
+  </link>
+
+  <joint name="tip" type="fixed">
+    <parent link="link2"/>
+    <child link="tip_link"/>
+    <origin xyz="0.4 0 0" rpy="0 0 0"/>
+  </joint>
+  <link name="tip_link"/>
+
+  <!-- Camera markers (fmtej_vision): base, elbow and tip, each its own colour. -->
+  <joint name="base_marker_joint" type="fixed">
+    <parent link="base_link"/><child link="base_marker"/><origin xyz="0 0 0.03"/>
+  </joint>
+  <link name="base_marker">
+    <visual><geometry><sphere radius="0.012"/></geometry><material name="base_marker"/></visual>
+  </link>
+  <joint name="elbow_marker_joint" type="fixed">
+    <parent link="link2"/><child link="elbow_marker"/><origin xyz="0 0 0.01"/>
+  </joint>
+  <link name="elbow_marker">
+    <visual><geometry><sphere radius="0.012"/></geometry><material name="elbow_marker"/></visual>
+  </link>
+  <joint name="tip_marker_joint" type="fixed">
+    <parent link="tip_link"/><child link="tip_marker"/><origin xyz="0 0 0.01"/>
+  </joint>
+  <link name="tip_marker">
+    <visual><geometry><sphere radius="0.012"/></geometry><material name="tip_marker"/></visual>
+  </link>
+</robot>

@@ -1,0 +1,109 @@
+"""The arm's URDF (fmtej_controller/urdf/fmtej_arm.urdf) against the core and the rig preset.
+
+robot_state_publisher and RViz draw the arm from this file; the controller computes with
+fmtej_controller.arm. They must describe the same arm: the forward kinematics of the URDF's
+joint chain must be the core's, and its masses, centres of mass and inertias the preset's.
+"""
+
+import math
+from pathlib import Path
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pytest
+
+from fmtej_controller.arm import forward_kinematics
+from fmtej_sim.presets import build_plant, preset_dict
+
+REPO = Path(__file__).resolve().parents[1]
+URDF = REPO / 'ros2_ws' / 'src' / 'fmtej_controller' / 'urdf' / 'fmtej_arm.urdf'
+INSTALLED = (REPO / 'ros2_ws' / 'install' / 'fmtej_controller' / 'share' / 'fmtej_controller'
+             / 'urdf' / 'fmtej_arm.urdf')
+RIG = build_plant(preset_dict('rig'))
+
+
+def floats(text):
+    return [float(v) for v in text.split()]
+
+
+def transform(xyz, rpy, angle=0.0, axis=(0.0, 0.0, 1.0)):
+    """4x4 homogeneous transform of a URDF joint: origin (xyz, rpy) then rotation about axis."""
+    def rot(a, k):
+        c, s = math.cos(a), math.sin(a)
+        i, j = [(1, 2), (2, 0), (0, 1)][k]
+        r = np.eye(3)
+        r[i, i], r[i, j], r[j, i], r[j, j] = c, -s, s, c
+        return r
+    r = rot(rpy[2], 2) @ rot(rpy[1], 1) @ rot(rpy[0], 0)
+    assert axis == (0.0, 0.0, 1.0), 'the planar arm turns about z'
+    t = np.eye(4)
+    t[:3, :3] = r @ rot(angle, 2)
+    t[:3, 3] = xyz
+    return t
+
+
+class Urdf:
+    def __init__(self, path):
+        self.root = ET.parse(path).getroot()
+        self.joints = {j.get('name'): j for j in self.root.findall('joint')}
+        self.links = {k.get('name'): k for k in self.root.findall('link')}
+
+    def chain(self, link):
+        """Joints from base_link to ``link``."""
+        by_child = {j.find('child').get('link'): j for j in self.joints.values()}
+        out = []
+        while link in by_child:
+            joint = by_child[link]
+            out.append(joint)
+            link = joint.find('parent').get('link')
+        assert link == 'base_link'
+        return out[::-1]
+
+    def position(self, link, q):
+        t = np.eye(4)
+        for joint in self.chain(link):
+            origin = joint.find('origin')
+            xyz = floats(origin.get('xyz', '0 0 0'))
+            rpy = floats(origin.get('rpy', '0 0 0'))
+            angle = q.get(joint.get('name'), 0.0) if joint.get('type') != 'fixed' else 0.0
+            axis = joint.find('axis')
+            axis = tuple(floats(axis.get('xyz'))) if axis is not None else (0.0, 0.0, 1.0)
+            t = t @ transform(xyz, rpy, angle, axis)
+        return t[:3, 3]
+
+
+def test_urdf_is_installed_as_written():
+    assert INSTALLED.read_bytes() == URDF.read_bytes()
+
+
+def test_urdf_forward_kinematics_is_the_cores():
+    urdf = Urdf(URDF)
+    rng = np.random.default_rng(3)
+    for q in rng.uniform(-math.pi, math.pi, size=(50, 2)):
+        angles = {'shoulder': q[0], 'elbow': q[1]}
+        tip = forward_kinematics(RIG.arm, q)
+        elbow = RIG.arm.lengths[0] * np.array([math.cos(q[0]), math.sin(q[0])])
+        for link, point in (('link2', elbow), ('tip_link', tip), ('elbow_marker', elbow),
+                            ('tip_marker', tip)):
+            np.testing.assert_allclose(urdf.position(link, angles)[:2], point, atol=1e-12)
+
+
+def test_urdf_joints_are_one_driven_and_one_passive_with_the_rig_limits():
+    urdf = Urdf(URDF)
+    assert urdf.joints['shoulder'].get('type') == 'revolute'
+    assert urdf.joints['elbow'].get('type') == 'continuous'      # passive, no stop
+    limit = urdf.joints['shoulder'].find('limit')
+    assert float(limit.get('effort')) == RIG.torque_limit[0]
+    for name, i in (('shoulder', 0), ('elbow', 1)):
+        dyn = urdf.joints[name].find('dynamics')
+        assert float(dyn.get('damping')) == pytest.approx(RIG.viscous[i])
+        assert float(dyn.get('friction')) == pytest.approx(RIG.coulomb[i])
+
+
+@pytest.mark.parametrize('i, link', [(0, 'link1'), (1, 'link2')])
+def test_urdf_inertials_are_the_rig_presets(i, link):
+    inertial = Urdf(URDF).links[link].find('inertial')
+    assert float(inertial.find('mass').get('value')) == pytest.approx(RIG.arm.masses[i])
+    assert floats(inertial.find('origin').get('xyz'))[0] == pytest.approx(RIG.arm.com[i])
+    assert float(inertial.find('inertia').get('izz')) == pytest.approx(RIG.arm.inertias[i],
+                                                                       rel=1e-9)
