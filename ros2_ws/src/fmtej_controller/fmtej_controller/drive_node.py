@@ -1,0 +1,386 @@
+"""Drive node: the Faulhaber motion controller as the shoulder's ROS 2 interface (issue #6).
+
+A lifecycle node (demos ``lifecycle_py`` idiom) and a thin adapter over
+:mod:`fmtej_controller.faulhaber`:
+
+- configure: opens the port (pyserial; a device path or a pyserial URL), sets ANSW2, checks the
+  drive answers (VER), disables it, sets the encoder resolution, the current limits and the
+  torque strategy's mode (VOLTMOD or CONTMOD);
+- activate: enables the drive at zero output and starts the fixed-rate cycle timer;
+- each cycle: reads POS, GN (and GRC) and publishes ``joint_states`` (shoulder: rad, rad/s,
+  N m at the joint from current x kM x N x eta), then turns the latest
+  ``effort_controller/commands`` torque into the motor command (clamped to the torque and
+  current limits). No command for ``command_timeout_s``: zero output, and the node says so;
+- deactivate: zero output, disable; cleanup: close the port; shutdown (and destroying the node)
+  always leaves the motor disabled when the drive can still be reached;
+- faults: a reply timeout is retried once; a second one, an error answer, garbage or a port
+  failure takes the node through ErrorProcessing (drive disabled where possible, port closed)
+  to Unconfigured, with the reason on ``/diagnostics``. Configure again once the port is back.
+
+Serial I/O runs in the cycle timer, bounded: every wait for a reply is at most
+``reply_timeout_s`` (twice, with the retry), so a cycle takes at most
+2 x (3 queries + 1 command) x reply_timeout_s. ``/diagnostics`` reports the achieved rate, the
+round trips, current, temperature and status bits (OST and TEM are read every
+``slow_query_every`` cycles, alternately).
+"""
+
+import math
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
+from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from fmtej_controller.faulhaber import (decode_status, DriveConfigError, DriveCycle,
+                                        FaulhaberClient, FaulhaberError, MotorModel,
+                                        STRATEGIES)
+from fmtej_controller.node_runner import run_node
+
+# (parameter, MotorModel field, default, low, high, description)
+MOTOR_PARAMETERS = (
+    ('torque_constant_nm_per_a', 'torque_constant', 13.4e-3, 1e-4, 1.0, 'motor kM (N m/A)'),
+    ('back_emf_v_per_rpm', 'back_emf_constant', 1.4e-3, 1e-5, 1.0, 'motor kE (V/rpm)'),
+    ('resistance_ohm', 'resistance', 1.9, 0.01, 1000.0, 'terminal resistance R (ohm)'),
+    ('gear_ratio', 'gear_ratio', 14.0, -10000.0, 10000.0,
+     'motor turns per joint turn (the sign is the mounting)'),
+    ('gear_efficiency', 'gear_efficiency', 0.8, 0.01, 1.0, 'gearhead efficiency eta'),
+    ('supply_voltage_v', 'supply_voltage', 12.0, 1.0, 100.0,
+     'drive output voltage at full scale of U (V)'),
+    ('torque_limit_nm', 'torque_limit', 0.5, 1e-3, 100.0, '|joint torque| commanded at most'),
+    ('peak_current_a', 'peak_current', 3.5, 1e-3, 12.0,
+     '|motor current| commanded at most, and LPC (A)'),
+    ('continuous_current_a', 'continuous_current', 1.3, 1e-3, 12.0, 'LCC (A)'),
+    ('saturation_speed_rpm', 'saturation_speed', 10000.0, 1.0, 30000.0,
+     'velocity_saturation strategy: the unreachable target speed (rpm)'),
+)
+
+
+def _frange(low, high):
+    return [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
+
+
+class DriveNode(LifecycleNode):
+    """The shoulder's Faulhaber drive as a lifecycle node."""
+
+    def __init__(self, **kwargs):
+        super().__init__('fmtej_drive', **kwargs)
+        ro = dict(read_only=True)
+        self.declare_parameter('port', '/dev/ttyUSB0', ParameterDescriptor(
+            description='serial device path or pyserial URL of the motion controller', **ro))
+        self.declare_parameter('baud', 115200, ParameterDescriptor(
+            description='baud rate (the drive\'s BAUD setting; 8N1)', **ro,
+            integer_range=[IntegerRange(from_value=600, to_value=115200, step=0)]))
+        self.declare_parameter('node_number', -1, ParameterDescriptor(
+            description='drive node number to prefix, -1 for none (one drive on the line)',
+            **ro))
+        self.declare_parameter('reply_timeout_s', 0.02, ParameterDescriptor(
+            description='longest wait for one reply before the one retry (s)', **ro,
+            floating_point_range=_frange(1e-3, 2.0)))
+        self.declare_parameter('rate_hz', 200.0, ParameterDescriptor(
+            description='cycle rate (Hz); bounded by the serial round trips, docs/drive.md',
+            **ro, floating_point_range=_frange(1.0, 2000.0)))
+        self.declare_parameter('command_timeout_s', 0.1, ParameterDescriptor(
+            description='no effort command for this long: zero output (s)',
+            floating_point_range=_frange(1e-3, 10.0)))
+        self.declare_parameter('torque_strategy', 'voltage', ParameterDescriptor(
+            description='how a torque is made: voltage (VOLTMOD + back-EMF compensation) '
+                        'or velocity_saturation (CONTMOD, current limit = |i|)', **ro))
+        self.declare_parameter('encoder_counts', 2048, ParameterDescriptor(
+            description='encoder counts per motor revolution (ENCRES; IE2-512: 2048)', **ro,
+            integer_range=[IntegerRange(from_value=1, to_value=65535, step=0)]))
+        self.declare_parameter('voltage_full_scale', 32767, ParameterDescriptor(
+            description='the U argument meaning supply_voltage_v (assumed, docs/drive.md)',
+            **ro))
+        self.declare_parameter('joint_offset_rad', 0.0, ParameterDescriptor(
+            description='joint angle at encoder position 0 (the drive counts from power-up)',
+            **ro))
+        self.declare_parameter('read_current', True, ParameterDescriptor(
+            description='query GRC every cycle (else effort from the commanded current)', **ro))
+        self.declare_parameter('pipeline_queries', False, ParameterDescriptor(
+            description='send a cycle\'s queries in one batch (one drive on the line only)',
+            **ro))
+        self.declare_parameter('slow_query_every', 20, ParameterDescriptor(
+            description='read OST and TEM (alternately) every this many cycles', **ro,
+            integer_range=[IntegerRange(from_value=1, to_value=100000, step=0)]))
+        for name, _, default, low, high, text in MOTOR_PARAMETERS:
+            self.declare_parameter(name, default, ParameterDescriptor(
+                description=text, floating_point_range=_frange(low, high), **ro))
+
+        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        self._joint_pub = self.create_lifecycle_publisher(JointState, 'joint_states',
+                                                          qos_profile_sensor_data)
+        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', reliable)
+        self.create_subscription(Float64MultiArray, 'effort_controller/commands',
+                                 self._on_command, reliable)
+        self._port = None
+        self._cycle = None
+        self._timer = None
+        self._command = 0.0
+        self._command_time = None
+        self._timed_out = True
+        self._fault = ''
+        self._status = 'unconfigured'
+        self._version = ''
+        self._count = 0
+        self._window_cycles = 0
+        self._window_start = time.monotonic()
+        self._ost = None
+        self._temperature = None
+        self._reading = None
+        self._last_cmd = None
+        self.create_timer(1.0, self._publish_diagnostics)
+
+    # --- helpers ----------------------------------------------------------------------------
+
+    def _model(self):
+        gp = self.get_parameter
+        fields = {field: float(gp(name).value) for name, field, *_ in MOTOR_PARAMETERS}
+        return MotorModel(encoder_counts=int(gp('encoder_counts').value),
+                          voltage_full_scale=int(gp('voltage_full_scale').value), **fields)
+
+    def _open_port(self):
+        import serial      # pyserial; imported here so the pure core never needs it
+        gp = self.get_parameter
+        return serial.serial_for_url(gp('port').value, baudrate=int(gp('baud').value),
+                                     bytesize=8, parity='N', stopbits=1,
+                                     timeout=float(gp('reply_timeout_s').value),
+                                     write_timeout=float(gp('reply_timeout_s').value))
+
+    def _close_port(self):
+        if self._port is not None:
+            try:
+                self._port.close()
+            except OSError:
+                pass
+        self._port = None
+        self._cycle = None
+
+    def _best_effort_disable(self):
+        """Zero output and DI if the drive can still be reached; returns a note."""
+        if self._cycle is None:
+            return 'no port open'
+        try:
+            self._cycle.disable()
+            return 'drive disabled'
+        except FaulhaberError as exc:
+            return f'could not disable the drive ({exc})'
+
+    def _stop_timer(self):
+        if self._timer is not None:
+            self._timer.cancel()
+            self.destroy_timer(self._timer)
+            self._timer = None
+
+    # --- lifecycle --------------------------------------------------------------------------
+
+    def on_configure(self, state):
+        gp = self.get_parameter
+        strategy = gp('torque_strategy').value
+        try:
+            model = self._model()
+            if strategy not in STRATEGIES:
+                raise DriveConfigError(f'torque_strategy must be one of {STRATEGIES}, got '
+                                       f'{strategy!r}')
+        except DriveConfigError as exc:
+            self._status = f'configure failed: {exc}'
+            self.get_logger().error(self._status)
+            return TransitionCallbackReturn.FAILURE
+        try:
+            self._port = self._open_port()
+        except (OSError, ValueError) as exc:
+            self._status = (f'configure failed: cannot open {gp("port").value!r} ({exc}); '
+                            f'check the `port` parameter and that the device exists')
+            self.get_logger().error(self._status)
+            return TransitionCallbackReturn.FAILURE
+        node = int(gp('node_number').value)
+        client = FaulhaberClient(self._port, node=None if node < 0 else node)
+        self._cycle = DriveCycle(client, model, strategy, gp('joint_offset_rad').value,
+                                 gp('read_current').value, gp('pipeline_queries').value)
+        try:
+            self._port.reset_input_buffer()
+            self._version = self._cycle.configure()
+        except (FaulhaberError, OSError) as exc:
+            self._status = f'configure failed: {exc}'
+            self.get_logger().error(self._status)
+            self._close_port()
+            return TransitionCallbackReturn.FAILURE
+        self._fault = ''
+        self._status = f'configured ({self._version}), drive disabled'
+        self.get_logger().info(f'drive on {gp("port").value} at {gp("baud").value} baud: '
+                               f'{self._version}; strategy {strategy}')
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state):
+        try:
+            self._cycle.enable()
+        except FaulhaberError as exc:
+            self._fault = f'enable failed: {exc}'
+            self._status = 'fault: ' + self._fault
+            self.get_logger().error(self._status)
+            return TransitionCallbackReturn.ERROR
+        self._command_time = None
+        self._timed_out = True
+        self._count = self._window_cycles = 0
+        self._window_start = time.monotonic()
+        self._cycle.client.stats.take_rtts()
+        self._every = int(self.get_parameter('slow_query_every').value)
+        self._timer = self.create_timer(1.0 / self.get_parameter('rate_hz').value,
+                                        self._step)
+        self._status = 'active'
+        self.get_logger().info('drive enabled, cycle running')
+        return super().on_activate(state)
+
+    def on_deactivate(self, state):
+        self._stop_timer()
+        super().on_deactivate(state)
+        if self._fault:
+            return TransitionCallbackReturn.ERROR     # -> on_error
+        try:
+            self._cycle.disable()
+        except FaulhaberError as exc:
+            self._fault = f'disable failed: {exc}'
+            return TransitionCallbackReturn.ERROR
+        self._status = 'inactive, drive disabled'
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state):
+        self._close_port()
+        self._status = 'unconfigured'
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state):
+        self._stop_timer()
+        note = self._best_effort_disable()
+        self._close_port()
+        self._status = f'shut down, {note}'
+        self.get_logger().info(self._status)
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state):
+        self._stop_timer()
+        note = self._best_effort_disable()
+        self._close_port()
+        self._status = f'fault: {self._fault or "transition failed"}; {note}; port closed, ' \
+                       f'configure again when the drive is back'
+        self.get_logger().error(self._status)
+        return TransitionCallbackReturn.SUCCESS
+
+    def destroy_node(self):
+        # Ctrl-C and process exit do not run the shutdown transition: disable here too.
+        self._stop_timer()
+        if self._cycle is not None:
+            self._best_effort_disable()
+        self._close_port()
+        super().destroy_node()
+
+    # --- the cycle --------------------------------------------------------------------------
+
+    def _on_command(self, msg):
+        data = list(msg.data)
+        if len(data) != 1 or not math.isfinite(data[0]):
+            self.get_logger().warn(f'ignoring effort command {data}: need one finite torque',
+                                   throttle_duration_sec=1.0)
+            return
+        self._command = data[0]
+        self._command_time = time.monotonic()
+
+    def _wanted_torque(self):
+        timeout = self.get_parameter('command_timeout_s').value
+        age = None if self._command_time is None else time.monotonic() - self._command_time
+        if age is None or age > timeout:
+            if not self._timed_out:
+                self.get_logger().warn(f'no effort command for {timeout:g} s: zero output')
+            self._timed_out = True
+            self._status = ('active, no effort command yet: zero output' if age is None else
+                            f'active, no effort command for {age:.3f} s: zero output')
+            return 0.0
+        if self._timed_out:
+            self._status = 'active'
+        self._timed_out = False
+        return self._command
+
+    def _step(self):
+        cycle = self._cycle
+        if cycle is None:
+            return
+        try:
+            reading = cycle.read()
+            every = self._every
+            if self._count % every == 0:
+                if (self._count // every) % 2 == 0:
+                    self._ost = cycle.client.query('OST')
+                else:
+                    self._temperature = cycle.client.query('TEM')
+            self._last_cmd = cycle.send(self._wanted_torque(), reading.motor_rpm)
+        except FaulhaberError as exc:
+            self._fault = str(exc)
+            self._status = 'fault: ' + self._fault
+            self.get_logger().error(f'drive fault: {exc}')
+            self._stop_timer()
+            self.trigger_deactivate()           # on_deactivate -> ERROR -> on_error
+            return
+        self._reading = reading
+        self._count += 1
+        self._window_cycles += 1
+        msg = JointState(name=['shoulder'], position=[reading.position],
+                         velocity=[reading.velocity], effort=[reading.effort])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._joint_pub.publish(msg)
+
+    # --- diagnostics ------------------------------------------------------------------------
+
+    def diagnostics(self):
+        """The current DiagnosticStatus (also for tests)."""
+        now = time.monotonic()
+        span = max(1e-9, now - self._window_start)
+        rate = self._window_cycles / span
+        self._window_cycles, self._window_start = 0, now
+        rtts = self._cycle.client.stats.take_rtts() if self._cycle else []
+        values = [KeyValue(key='state', value=self._state_label()),
+                  KeyValue(key='rate_hz', value=f'{rate:.1f}'),
+                  KeyValue(key='cycles', value=str(self._count))]
+        if rtts:
+            rtts.sort()
+            values += [KeyValue(key='round_trip_mean_ms',
+                                value=f'{1e3 * sum(rtts) / len(rtts):.3f}'),
+                       KeyValue(key='round_trip_max_ms', value=f'{1e3 * rtts[-1]:.3f}')]
+        if self._cycle is not None:
+            values.append(KeyValue(key='retries', value=str(self._cycle.client.stats.retries)))
+        if self._reading is not None:
+            values += [KeyValue(key='current_a', value=f'{self._reading.current_ma / 1e3:.3f}'),
+                       KeyValue(key='joint_torque_nm', value=f'{self._reading.effort:.4f}')]
+        if self._last_cmd is not None and self._last_cmd.limited:
+            values.append(KeyValue(key='limited', value=','.join(self._last_cmd.limited)))
+        if self._temperature is not None:
+            values.append(KeyValue(key='temperature_c', value=str(self._temperature)))
+        if self._ost is not None:
+            values += [KeyValue(key='status_bits', value=str(self._ost)),
+                       KeyValue(key='status', value=','.join(decode_status(self._ost))
+                                or 'none')]
+        if self._fault:
+            level = DiagnosticStatus.ERROR
+        elif self._status == 'active':
+            level = DiagnosticStatus.OK
+        else:
+            level = DiagnosticStatus.WARN
+        return DiagnosticStatus(level=level, name='fmtej_drive', hardware_id='faulhaber_mcdc',
+                                message=self._status, values=values)
+
+    def _state_label(self):
+        return self._state_machine.current_state[1]
+
+    def _publish_diagnostics(self):
+        array = DiagnosticArray(status=[self.diagnostics()])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self._diag_pub.publish(array)
+
+
+def main(args=None):
+    run_node(DriveNode, args)
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,517 @@
+"""Faulhaber MCDC 3006 S / MCDC 2805 over RS232: the protocol client and the motor model.
+
+Pure (no rclpy): the drive node (:mod:`fmtej_controller.drive_node`) and the benchmark
+(:mod:`fmtej_controller.bench_drive`) are thin users of it; the emulator of
+:mod:`fmtej_sim.faulhaber_emulator` speaks the other end. docs/drive.md says which parts of the
+protocol the Communication and Function Manual confirms and which are assumptions.
+
+Protocol: plain ASCII ``[node]COMMAND[argument]`` terminated by CR; every reply ends in CR LF;
+with ``ANSW2`` a command that is not a query answers ``OK``; errors come back as text. Replies
+carry no node number, so exactly one request is in flight at a time (or, for one drive on the
+line, a pipelined batch of queries whose replies come back in order, :meth:`query_many`).
+
+The client works over any pyserial-like object: ``write(bytes)``, ``read_until(b'\\r\\n')``
+(returning what arrived before the port's read timeout), ``reset_input_buffer()``. A reply that
+does not arrive within the timeout is asked for once more; a second timeout raises
+:class:`DriveTimeout`. Port failures (pyserial's ``SerialException`` is an ``OSError``) raise
+:class:`DrivePortError`.
+
+Motor model (:class:`MotorModel`): joint torque <-> motor current <-> terminal voltage through
+the gear ratio N, gear efficiency eta, torque constant kM, back-EMF constant kE and terminal
+resistance R::
+
+    tau_joint = kM i N eta          U = R i + kE n      (n: motor speed, rpm)
+
+The drive has no current or torque set-point over RS232, so a torque is made one of two ways
+(:data:`STRATEGIES`): ``voltage`` (VOLTMOD, U = R i + kE n with the measured speed: host-side
+back-EMF compensation, the default) or ``velocity_saturation`` (velocity mode with a target
+speed far beyond reach, so the drive's own current limiter holds |i| at the peak and continuous
+current limits LPC = LCC = |i| set every cycle).
+"""
+
+from dataclasses import dataclass, field
+import math
+import time
+
+CR = b'\r'
+EOL = b'\r\n'
+
+# The drive's error answers (Communication and Function Manual, section 5, "Parameter
+# description"), compared case-insensitively and with the dash normalised (the manual prints
+# an en dash in the last one; a drive sends ASCII).
+ERROR_REPLIES = ('Unknown command', 'Invalid parameter', 'Command not available',
+                 'Overtemperature - drive disabled')
+
+# OST (operation status) bits that matter to the drive node (manual, 5.5 General query
+# commands).
+OST_BITS = {4: 'current limiting', 5: 'deviation error', 6: 'overvoltage',
+            7: 'overtemperature'}
+
+STRATEGIES = ('voltage', 'velocity_saturation')
+
+RPM_TO_RAD_S = 2.0 * math.pi / 60.0
+
+
+class FaulhaberError(RuntimeError):
+    """A failure of the serial exchange with the drive; the message says what happened."""
+
+
+class DriveErrorReply(FaulhaberError):
+    """The drive answered a request with one of its error strings."""
+
+    def __init__(self, request, reply):
+        self.request, self.reply = request, reply
+        hint = {
+            'unknown command': 'the firmware does not know this command: check the '
+                               'controller type (GTYP) against docs/drive.md',
+            'invalid parameter': 'the argument is out of the drive\'s range: check the '
+                                 'current limits, encoder resolution and baud parameters',
+            'command not available': 'the drive is in the wrong mode for it (U needs '
+                                     'VOLTMOD, V needs CONTMOD)',
+            'overtemperature - drive disabled': 'let the motor cool down, then '
+                                                'reconfigure and activate the node',
+        }.get(_normal(reply), '')
+        super().__init__(f'drive answered {request!r} with {reply!r}'
+                         + (f': {hint}' if hint else ''))
+
+
+class DriveTimeout(FaulhaberError):
+    """No complete reply twice in a row."""
+
+
+class DriveProtocolError(FaulhaberError):
+    """A reply that is not what the request calls for (garbage on the line, wrong answer)."""
+
+
+class DrivePortError(FaulhaberError):
+    """The serial port failed (unplugged adapter, closed device)."""
+
+
+class DriveConfigError(ValueError):
+    """Motor or drive parameters that describe no usable drive; the message says what to
+    change."""
+
+
+def _normal(text):
+    return ' '.join(text.replace('\u2013', '-').replace('\u2014', '-').split()).lower()
+
+
+def is_error_reply(text):
+    """True for one of :data:`ERROR_REPLIES` (any case, any dash)."""
+    return _normal(text) in {_normal(e) for e in ERROR_REPLIES}
+
+
+def format_command(name, argument=None, node=None):
+    """The request bytes: ``[node]NAME[argument]`` + CR, e.g. ``format_command('U', -120)``."""
+    if not name.isalpha():
+        raise DriveConfigError(f'a command name is letters only, got {name!r}')
+    text = ('' if node is None else str(int(node))) + name.upper()
+    if argument is not None:
+        if isinstance(argument, float):
+            if not math.isfinite(argument):
+                raise DriveConfigError(f'{name} needs a finite argument, got {argument}')
+            argument = int(round(argument))
+        text += str(int(argument))
+    return text.encode('ascii') + CR
+
+
+def decode_status(ost):
+    """Names of the set OST bits of :data:`OST_BITS`."""
+    return [name for bit, name in OST_BITS.items() if ost >> bit & 1]
+
+
+@dataclass
+class LinkStats:
+    """Counters of the exchanges (round trips in s)."""
+
+    exchanges: int = 0
+    retries: int = 0
+    last_rtt: float = 0.0
+    rtts: list = field(default_factory=list)
+
+    def take_rtts(self):
+        """The round trips since the last call (and forget them)."""
+        out, self.rtts = self.rtts, []
+        return out
+
+
+class FaulhaberClient:
+    """Request/reply over a pyserial-like port, one request in flight, retry once on timeout.
+
+    :param port: the open port; its read timeout bounds every wait for a reply.
+    :param node: node number to prefix, None for none (one drive on the line).
+    :param retries: how many times a timed-out request is sent again (the issue: once).
+    """
+
+    def __init__(self, port, node=None, retries=1):
+        self.port = port
+        self.node = node
+        self.retries = int(retries)
+        self.stats = LinkStats()
+
+    def _io(self, action, *args):
+        try:
+            return action(*args)
+        except OSError as exc:     # pyserial's SerialException is an OSError
+            raise DrivePortError(f'serial port failed: {exc}; check the cable and the '
+                                 f'`port` parameter, then reconfigure') from exc
+
+    def _read_reply(self):
+        raw = self._io(self.port.read_until, EOL)
+        if not raw.endswith(EOL):
+            return None
+        return raw[:-2].decode('ascii', errors='replace')
+
+    def exchange(self, request):
+        """Send one request (bytes with CR) and return its reply text (without CR LF)."""
+        for attempt in range(self.retries + 1):
+            if attempt:
+                self.stats.retries += 1
+                self._io(self.port.reset_input_buffer)
+            t0 = time.monotonic()
+            self._io(self.port.write, request)
+            reply = self._read_reply()
+            if reply is not None:
+                rtt = time.monotonic() - t0
+                self.stats.exchanges += 1
+                self.stats.last_rtt = rtt
+                self.stats.rtts.append(rtt)
+                return reply
+        raise DriveTimeout(f'no reply to {request.decode("ascii").strip()!r} after '
+                           f'{self.retries + 1} attempts; check the baud rate, the cable and '
+                           f'that the drive is powered')
+
+    @staticmethod
+    def _check(request, reply):
+        if is_error_reply(reply):
+            raise DriveErrorReply(request.decode('ascii').strip(), reply)
+        return reply
+
+    def command(self, name, argument=None):
+        """A command that is not a query: the drive (in ANSW2) must answer OK."""
+        request = format_command(name, argument, self.node)
+        reply = self._check(request, self.exchange(request))
+        if reply.strip().upper() != 'OK':
+            raise DriveProtocolError(f'expected OK to {request.decode("ascii").strip()!r}, '
+                                     f'got {reply!r} (is the drive in ANSW2?)')
+
+    def query_text(self, name):
+        """A query whose answer is text (VER, GTYP)."""
+        request = format_command(name, None, self.node)
+        return self._check(request, self.exchange(request)).strip()
+
+    @staticmethod
+    def _integer(request, reply):
+        try:
+            return int(reply.strip())
+        except ValueError:
+            raise DriveProtocolError(f'expected an integer answer to '
+                                     f'{request.decode("ascii").strip()!r}, got {reply!r} '
+                                     f'(noise on the line?)') from None
+
+    def query(self, name):
+        """An integer query (POS, GN, GRC, OST, TEM, ...)."""
+        request = format_command(name, None, self.node)
+        return self._integer(request, self._check(request, self.exchange(request)))
+
+    def query_many(self, names, pipeline=False):
+        """Several integer queries; with ``pipeline`` all requests go out before the first
+        reply is read (one drive on the line answers in order). A timeout in a pipelined batch
+        falls back to one request at a time, each with its own retry."""
+        if not pipeline or len(names) < 2:
+            return [self.query(n) for n in names]
+        requests = [format_command(n, None, self.node) for n in names]
+        t0 = time.monotonic()
+        self._io(self.port.write, b''.join(requests))
+        replies = []
+        for _ in requests:
+            reply = self._read_reply()
+            if reply is None:
+                self.stats.retries += 1
+                self._io(self.port.reset_input_buffer)
+                return [self.query(n) for n in names]
+            replies.append(reply)
+        rtt = time.monotonic() - t0
+        self.stats.exchanges += len(requests)
+        self.stats.last_rtt = rtt
+        self.stats.rtts.append(rtt)
+        return [self._integer(r, self._check(r, a)) for r, a in zip(requests, replies)]
+
+
+@dataclass(frozen=True)
+class MotorModel:
+    """DC motor with gearhead, as the host sees it (SI units unless the name says).
+
+    Defaults: Faulhaber 2342L012 (kM 13.4 mN m/A, kE 1.4 mV/rpm, R 1.9 ohm, the figures of the
+    issue; docs/drive.md says where they come from) with a 14:1 gearhead of efficiency 0.8
+    (the rig preset of docs/plant.md), on a 12 V supply.
+
+    :param torque_constant: kM (N m/A).
+    :param back_emf_constant: kE (V/rpm).
+    :param resistance: terminal resistance R (ohm).
+    :param gear_ratio: N, motor turns per joint turn (> 0; the sign is the mounting).
+    :param gear_efficiency: eta in (0, 1], applied both ways (no separate back-drive figure).
+    :param supply_voltage: the drive's output voltage at full scale (V).
+    :param voltage_full_scale: the U argument that means ``supply_voltage`` (assumed 32767,
+        not confirmed: docs/drive.md).
+    :param torque_limit: |joint torque| the host commands at most (N m).
+    :param peak_current: |motor current| the host commands at most (A), and LPC.
+    :param continuous_current: LCC (A).
+    :param encoder_counts: counts per motor revolution (ENCRES; IE2-512 x4 = 2048).
+    :param saturation_speed: target speed of the velocity-saturation strategy (rpm).
+    """
+
+    torque_constant: float = 13.4e-3
+    back_emf_constant: float = 1.4e-3
+    resistance: float = 1.9
+    gear_ratio: float = 14.0
+    gear_efficiency: float = 0.8
+    supply_voltage: float = 12.0
+    voltage_full_scale: int = 32767
+    torque_limit: float = 0.5
+    peak_current: float = 3.5
+    continuous_current: float = 1.3
+    encoder_counts: int = 2048
+    saturation_speed: float = 10000.0
+
+    def __post_init__(self):
+        positive = ('torque_constant', 'back_emf_constant', 'resistance', 'supply_voltage',
+                    'torque_limit', 'peak_current', 'continuous_current', 'saturation_speed')
+        for name in positive:
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise DriveConfigError(f'{name} must be a positive finite number, got {value!r}')
+        if not (math.isfinite(self.gear_ratio) and self.gear_ratio != 0.0):
+            raise DriveConfigError(f'gear_ratio must be finite and non-zero, got '
+                                   f'{self.gear_ratio!r}')
+        if not 0.0 < self.gear_efficiency <= 1.0:
+            raise DriveConfigError(f'gear_efficiency must be in (0, 1], got '
+                                   f'{self.gear_efficiency!r}')
+        if self.continuous_current > self.peak_current:
+            raise DriveConfigError('continuous_current must not exceed peak_current')
+        for name in ('voltage_full_scale', 'encoder_counts'):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
+                raise DriveConfigError(f'{name} must be a positive integer, got {value!r}')
+
+    # --- joint <-> motor --------------------------------------------------------------------
+
+    @property
+    def joint_per_motor_current(self):
+        """Joint torque per motor ampere, kM N eta (N m/A)."""
+        return self.torque_constant * self.gear_ratio * self.gear_efficiency
+
+    def current_for_torque(self, tau_joint):
+        """Motor current (A) that makes ``tau_joint`` (N m) at the joint."""
+        return tau_joint / self.joint_per_motor_current
+
+    def torque_for_current(self, current):
+        """Joint torque (N m) of motor current ``current`` (A)."""
+        return current * self.joint_per_motor_current
+
+    def voltage_for_current(self, current, motor_rpm):
+        """Terminal voltage (V) that drives ``current`` at motor speed ``motor_rpm``:
+        U = R i + kE n (steady state; the electrical time constant L/R is neglected)."""
+        return self.resistance * current + self.back_emf_constant * motor_rpm
+
+    def current_for_voltage(self, voltage, motor_rpm):
+        """Motor current (A) at terminal voltage ``voltage``: i = (U - kE n) / R."""
+        return (voltage - self.back_emf_constant * motor_rpm) / self.resistance
+
+    def joint_angle(self, counts):
+        """Joint angle (rad) of an encoder position in motor counts."""
+        return 2.0 * math.pi * counts / (self.encoder_counts * self.gear_ratio)
+
+    def joint_rate(self, motor_rpm):
+        """Joint rate (rad/s) of a motor speed (rpm)."""
+        return motor_rpm * RPM_TO_RAD_S / self.gear_ratio
+
+    def motor_rpm(self, joint_rate):
+        return joint_rate * self.gear_ratio / RPM_TO_RAD_S
+
+    def u_value(self, voltage):
+        """The U argument (integer) for a terminal voltage, clamped to the supply."""
+        v = min(self.supply_voltage, max(-self.supply_voltage, voltage))
+        return int(round(v / self.supply_voltage * self.voltage_full_scale))
+
+    def voltage_of(self, u_value):
+        return u_value * self.supply_voltage / self.voltage_full_scale
+
+    # --- the torque command -----------------------------------------------------------------
+
+    def command(self, tau_joint, motor_rpm, strategy='voltage'):
+        """The drive command for a wanted joint torque at the measured motor speed.
+
+        Clamps the torque to ``torque_limit`` and the current to ``peak_current``; in the
+        voltage strategy the voltage to the supply (at high speed the wanted current may then
+        be out of reach: ``limited`` says ``voltage``).
+        """
+        if strategy not in STRATEGIES:
+            raise DriveConfigError(f'torque strategy must be one of {STRATEGIES}, got '
+                                   f'{strategy!r}')
+        if not math.isfinite(tau_joint):
+            raise DriveConfigError(f'joint torque must be finite, got {tau_joint}')
+        limited = []
+        tau = min(self.torque_limit, max(-self.torque_limit, tau_joint))
+        if tau != tau_joint:
+            limited.append('torque')
+        current = self.current_for_torque(tau)
+        if abs(current) > self.peak_current:
+            current = math.copysign(self.peak_current, current)
+            limited.append('current')
+        if strategy == 'voltage':
+            voltage = self.voltage_for_current(current, motor_rpm)
+            if abs(voltage) > self.supply_voltage:
+                limited.append('voltage')
+            u = self.u_value(voltage)
+            return MotorCommand(strategy, tau, current, self.voltage_of(u), u, None,
+                                tuple(limited))
+        # Velocity saturation: the drive's current limiter holds |i|; 1 mA is the floor of
+        # LPC/LCC, so zero torque is a zero speed target with the limits at 1 mA.
+        milliamps = max(1, int(round(abs(current) * 1000.0)))
+        if abs(current) < 0.5e-3:
+            speed = 0
+        else:
+            speed = int(math.copysign(self.saturation_speed, current))
+        return MotorCommand(strategy, tau, current, math.nan, None, (milliamps, speed),
+                            tuple(limited))
+
+
+@dataclass(frozen=True)
+class MotorCommand:
+    """What :meth:`MotorModel.command` asks of the drive.
+
+    ``u``: the U argument (voltage strategy); ``limit_and_speed``: (LPC = LCC mA, V rpm)
+    (velocity saturation); ``limited``: which clamps acted.
+    """
+
+    strategy: str
+    torque: float
+    current: float
+    voltage: float
+    u: int
+    limit_and_speed: tuple
+    limited: tuple
+
+
+@dataclass(frozen=True)
+class Reading:
+    """One cycle's measurements, in drive units and at the joint (rad, rad/s, N m)."""
+
+    counts: int
+    motor_rpm: int
+    current_ma: int
+    position: float
+    velocity: float
+    effort: float
+
+
+class DriveCycle:
+    """One control cycle over the link: read POS, GN (and GRC), send the torque command.
+
+    :param client: a :class:`FaulhaberClient`.
+    :param model: the :class:`MotorModel`.
+    :param strategy: one of :data:`STRATEGIES`.
+    :param joint_offset: joint angle (rad) at encoder position 0 (the drive counts from where
+        it was at power-up or homing).
+    :param read_current: query GRC every cycle (the published effort); off: effort from the
+        commanded current.
+    :param pipeline: send the cycle's queries in one batch (:meth:`FaulhaberClient.query_many`).
+    """
+
+    def __init__(self, client, model, strategy='voltage', joint_offset=0.0, read_current=True,
+                 pipeline=False):
+        if strategy not in STRATEGIES:
+            raise DriveConfigError(f'torque_strategy must be one of {STRATEGIES}, got '
+                                   f'{strategy!r}')
+        self.client, self.model, self.strategy = client, model, strategy
+        self.joint_offset = float(joint_offset)
+        self.read_current = bool(read_current)
+        self.pipeline = bool(pipeline)
+        self._last_speed = None
+        self._last_limit = None
+        self.last_command = None
+
+    def configure(self):
+        """Answer mode, a check that the drive answers, disabled, encoder, limits, mode.
+
+        Returns the drive's version string.
+        """
+        c, m = self.client, self.model
+        c.command('ANSW', 2)
+        version = c.query_text('VER')
+        c.command('DI')
+        c.command('ENCRES', m.encoder_counts)
+        self._last_limit = None
+        self._send_limit(int(round(m.continuous_current * 1000)),
+                         int(round(m.peak_current * 1000)))
+        c.command('VOLTMOD' if self.strategy == 'voltage' else 'CONTMOD')
+        self._last_speed = None
+        return version
+
+    def enable(self):
+        self.client.command('EN')
+        self.zero()
+
+    def zero(self):
+        """Zero output: U0, or V0 with the configured current limits back."""
+        if self.strategy == 'voltage':
+            self.client.command('U', 0)
+        else:
+            self._send_limit(int(round(self.model.continuous_current * 1000)),
+                             int(round(self.model.peak_current * 1000)))
+            self.client.command('V', 0)
+            self._last_speed = 0
+        self.last_command = None
+
+    def disable(self):
+        self.zero()
+        self.client.command('DI')
+
+    def _send_limit(self, lcc_ma, lpc_ma):
+        if self._last_limit == (lcc_ma, lpc_ma):
+            return
+        # LPC first when raising, LCC first when lowering, so that LCC <= LPC holds between
+        # the two commands (a drive may refuse a continuous limit above the peak limit).
+        order = [('LPC', lpc_ma), ('LCC', lcc_ma)]
+        if self._last_limit is not None and lpc_ma < self._last_limit[1]:
+            order.reverse()
+        for name, value in order:
+            self.client.command(name, value)
+        self._last_limit = (lcc_ma, lpc_ma)
+
+    def read(self):
+        names = ['POS', 'GN'] + (['GRC'] if self.read_current else [])
+        values = self.client.query_many(names, self.pipeline)
+        counts, rpm = values[0], values[1]
+        if self.read_current:
+            current_ma = values[2]
+        else:
+            current_ma = int(round(1000 * (self.last_command.current
+                                           if self.last_command else 0.0)))
+        m = self.model
+        return Reading(counts, rpm, current_ma, self.joint_offset + m.joint_angle(counts),
+                       m.joint_rate(rpm), m.torque_for_current(current_ma / 1000.0))
+
+    def send(self, tau_joint, motor_rpm):
+        """Command ``tau_joint`` (N m) at the measured ``motor_rpm``; returns the command."""
+        cmd = self.model.command(tau_joint, motor_rpm, self.strategy)
+        if cmd.u is not None:
+            self.client.command('U', cmd.u)
+        else:
+            ma, speed = cmd.limit_and_speed
+            self._send_limit(ma, ma)
+            if speed != self._last_speed:
+                self.client.command('V', speed)
+                self._last_speed = speed
+        self.last_command = cmd
+        return cmd
+
+    def bytes_per_cycle(self):
+        """Bytes on the wire per cycle with typical replies (for the baud-rate bound)."""
+        # requests: 'POS\r' 4, 'GN\r' 3, 'GRC\r' 4, 'U-12345\r' 8; replies: '-123456\r\n' 9,
+        # '-1234\r\n' 7, '-1234\r\n' 7, 'OK\r\n' 4.
+        total = 4 + 9 + 3 + 7 + 8 + 4
+        if self.read_current:
+            total += 4 + 7
+        return total

@@ -1,0 +1,108 @@
+"""Rig emulator node: the simulated arm behind an emulated Faulhaber drive on a pty (issue #6).
+
+Hosts :class:`fmtej_sim.plant.Plant` in real time (a wall-clock timer at ``rate_hz``) and a
+:class:`fmtej_sim.faulhaber_emulator.FaulhaberEmulator` whose motor torque drives the plant's
+shoulder. The drive node opens the emulator's pty as its serial port (``link_path``, a symlink,
+or the pty path this node logs and publishes on ``rig_emulator/port``, std_msgs/String,
+transient local). Publishes the elbow on ``vision/joint_states`` (as the plant node does, until
+the vision node takes over) and the true state on ``sim/ground_truth``; it does not publish
+``joint_states``: the drive node does, from the encoder counts the emulator reports. Real time
+only: the serial line is.
+"""
+
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.qos import (DurabilityPolicy, qos_profile_sensor_data, QoSProfile,
+                       ReliabilityPolicy)
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+from fmtej_controller.node_runner import run_node
+from fmtej_sim.faulhaber_emulator import (EmulatedDrive, EmulatedRig, FaulhaberEmulator,
+                                          MotorParams)
+from fmtej_sim.plant import Plant
+from fmtej_sim.presets import build_plant, preset_dict, preset_names
+
+MOTOR = (('torque_constant_nm_per_a', 'torque_constant'),
+         ('back_emf_v_per_rpm', 'back_emf_constant'), ('resistance_ohm', 'resistance'),
+         ('gear_ratio', 'gear_ratio'), ('gear_efficiency', 'gear_efficiency'),
+         ('supply_voltage_v', 'supply_voltage'), ('peak_time_s', 'peak_time'))
+
+
+class RigEmulatorNode(Node):
+    """Plant + emulated motion controller, the drive node's counterpart in simulation."""
+
+    def __init__(self, **kwargs):
+        super().__init__('fmtej_rig_emulator', **kwargs)
+        ro = dict(read_only=True)
+        self.declare_parameter('preset', 'rig', ParameterDescriptor(
+            description=f'plant preset: {", ".join(preset_names())}', **ro))
+        self.declare_parameter('initial_q', [-0.68, 1.57], ParameterDescriptor(
+            description='initial joint angles (rad), at rest; the encoder counts from here',
+            **ro))
+        self.declare_parameter('seed', 0, ParameterDescriptor(
+            description='measurement-noise seed', **ro))
+        self.declare_parameter('rate_hz', 1000.0, ParameterDescriptor(
+            description='plant step rate (Hz, wall clock)', **ro,
+            floating_point_range=[FloatingPointRange(from_value=10.0, to_value=10000.0)]))
+        self.declare_parameter('baud', 115200, ParameterDescriptor(
+            description='emulated line baud rate (byte timing)', **ro,
+            integer_range=[IntegerRange(from_value=600, to_value=115200, step=0)]))
+        self.declare_parameter('answer_latency_s', 2e-4, ParameterDescriptor(
+            description='emulated drive processing time per request (s)', **ro))
+        self.declare_parameter('link_path', '', ParameterDescriptor(
+            description='if set, a symlink to the pty at this path', **ro))
+        defaults = MotorParams()
+        for name, field in MOTOR:
+            self.declare_parameter(name, float(getattr(defaults, field)), ParameterDescriptor(
+                description=f'emulated motor {field}', **ro))
+        gp = self.get_parameter
+        params = build_plant(preset_dict(gp('preset').value))
+        if params.arm.n != 2 or params.arm.active != (0,):
+            raise ValueError('the rig emulator serves the 2-link rig: shoulder active, elbow '
+                             'passive')
+        self._plant = Plant(params, list(gp('initial_q').value), seed=int(gp('seed').value))
+        motor = MotorParams(**{field: gp(name).value for name, field in MOTOR})
+        self._drive = EmulatedDrive(motor)
+        self._rig = EmulatedRig(self._plant, self._drive)
+        self._emulator = FaulhaberEmulator(self._drive, baud=int(gp('baud').value),
+                                           answer_latency=float(gp('answer_latency_s').value),
+                                           link_path=gp('link_path').value or None).start()
+        self._dt = 1.0 / gp('rate_hz').value
+        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        self._elbow_pub = self.create_publisher(JointState, 'vision/joint_states',
+                                                qos_profile_sensor_data)
+        self._truth_pub = self.create_publisher(JointState, 'sim/ground_truth', reliable)
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.create_publisher(String, 'rig_emulator/port', latched).publish(
+            String(data=self._emulator.path))
+        self._timer = self.create_timer(self._dt, self._step,
+                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.get_logger().info(f'emulated drive on {self._emulator.path} (pty '
+                               f'{self._emulator.slave_name}) at {gp("baud").value} baud; '
+                               f'joint_offset_rad:={self._rig.joint_offset!r}')
+
+    def _step(self):
+        applied = self._rig.step(self._dt)
+        stamp = self.get_clock().now().to_msg()
+        q, qd = self._plant.measure()
+        elbow = JointState(name=['elbow'], position=[q[1]], velocity=[qd[1]])
+        truth = JointState(name=['shoulder', 'elbow'], position=list(self._plant.q),
+                           velocity=list(self._plant.qd), effort=[applied[0], 0.0])
+        for msg, pub in ((elbow, self._elbow_pub), (truth, self._truth_pub)):
+            msg.header.stamp = stamp
+            pub.publish(msg)
+
+    def destroy_node(self):
+        self._emulator.stop()
+        super().destroy_node()
+
+
+def main(args=None):
+    run_node(RigEmulatorNode, args)
+
+
+if __name__ == '__main__':
+    main()
