@@ -79,7 +79,7 @@ class DriveNode(LifecycleNode):
         self.declare_parameter('reply_timeout_s', 0.02, ParameterDescriptor(
             description='longest wait for one reply before the one retry (s)', **ro,
             floating_point_range=_frange(1e-3, 2.0)))
-        self.declare_parameter('rate_hz', 200.0, ParameterDescriptor(
+        self.declare_parameter('rate_hz', 100.0, ParameterDescriptor(
             description='cycle rate (Hz); bounded by the serial round trips, docs/drive.md',
             **ro, floating_point_range=_frange(1.0, 2000.0)))
         self.declare_parameter('command_timeout_s', 0.1, ParameterDescriptor(
