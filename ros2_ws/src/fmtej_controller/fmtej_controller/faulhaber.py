@@ -31,6 +31,7 @@ current limits LPC = LCC = |i| set every cycle).
 
 from dataclasses import dataclass, field
 import math
+import re
 import time
 
 CR = b'\r'
@@ -93,7 +94,9 @@ class DriveConfigError(ValueError):
 
 
 def _normal(text):
-    return ' '.join(text.replace('\u2013', '-').replace('\u2014', '-').split()).lower()
+    # Any run of non-ASCII characters (an en dash, or its bytes decoded as replacement
+    # characters) counts as a dash.
+    return ' '.join(re.sub(r'[^\x00-\x7f]+', '-', text).split()).lower()
 
 
 def is_error_reply(text):
