@@ -35,9 +35,15 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from fmtej_controller.faulhaber import (decode_status, DriveConfigError, DriveCycle,
-                                        FaulhaberClient, FaulhaberError, MotorModel,
+                                        DrivePortError, FaulhaberClient, FaulhaberError, MotorModel,
                                         STRATEGIES)
 from fmtej_controller.node_runner import run_node
+
+OVERTEMPERATURE_BIT = 7
+
+
+class DriveFault(FaulhaberError):
+    """The drive reports a state the node cannot run in (its status bits)."""
 
 # (parameter, MotorModel field, default, low, high, description)
 MOTOR_PARAMETERS = (
@@ -76,7 +82,7 @@ class DriveNode(LifecycleNode):
         self.declare_parameter('node_number', -1, ParameterDescriptor(
             description='drive node number to prefix, -1 for none (one drive on the line)',
             **ro))
-        self.declare_parameter('reply_timeout_s', 0.02, ParameterDescriptor(
+        self.declare_parameter('reply_timeout_s', 0.05, ParameterDescriptor(
             description='longest wait for one reply before the one retry (s)', **ro,
             floating_point_range=_frange(1e-3, 2.0)))
         self.declare_parameter('rate_hz', 100.0, ParameterDescriptor(
@@ -162,11 +168,20 @@ class DriveNode(LifecycleNode):
         """Zero output and DI if the drive can still be reached; returns a note."""
         if self._cycle is None:
             return 'no port open'
-        try:
-            self._cycle.disable()
-            return 'drive disabled'
-        except FaulhaberError as exc:
-            return f'could not disable the drive ({exc})'
+        error = None
+        for _ in range(3):
+            try:
+                # Let a late reply of the failed exchange arrive, then drop it.
+                time.sleep(self.get_parameter('reply_timeout_s').value)
+                self._cycle.client.discard_stale()
+                self._cycle.disable()
+                return 'drive disabled'
+            except DrivePortError as exc:
+                error = exc
+                break
+            except FaulhaberError as exc:
+                error = exc
+        return f'could not disable the drive ({error})'
 
     def _stop_timer(self):
         if self._timer is not None:
@@ -312,6 +327,10 @@ class DriveNode(LifecycleNode):
             if self._count % every == 0:
                 if (self._count // every) % 2 == 0:
                     self._ost = cycle.client.query('OST')
+                    if self._ost >> OVERTEMPERATURE_BIT & 1:
+                        raise DriveFault('the drive reports overtemperature (OST bit 7) and '
+                                         'has disabled itself: let the motor cool down, then '
+                                         'configure and activate again')
                 else:
                     self._temperature = cycle.client.query('TEM')
             self._last_cmd = cycle.send(self._wanted_torque(), reading.motor_rpm)

@@ -129,6 +129,7 @@ class LinkStats:
 
     exchanges: int = 0
     retries: int = 0
+    stale: int = 0
     last_rtt: float = 0.0
     rtts: list = field(default_factory=list)
 
@@ -167,6 +168,7 @@ class FaulhaberClient:
 
     def exchange(self, request):
         """Send one request (bytes with CR) and return its reply text (without CR LF)."""
+        self.discard_stale()
         for attempt in range(self.retries + 1):
             if attempt:
                 self.stats.retries += 1
@@ -183,6 +185,13 @@ class FaulhaberClient:
         raise DriveTimeout(f'no reply to {request.decode("ascii").strip()!r} after '
                            f'{self.retries + 1} attempts; check the baud rate, the cable and '
                            f'that the drive is powered')
+
+    def discard_stale(self):
+        """Drop bytes waiting before a request: a reply that came after its timeout would
+        otherwise be read as the answer to the next request."""
+        if self._io(getattr, self.port, 'in_waiting', 0):
+            self.stats.stale += 1
+            self._io(self.port.reset_input_buffer)
 
     @staticmethod
     def _check(request, reply):
@@ -224,6 +233,7 @@ class FaulhaberClient:
         if not pipeline or len(names) < 2:
             return [self.query(n) for n in names]
         requests = [format_command(n, None, self.node) for n in names]
+        self.discard_stale()
         t0 = time.monotonic()
         self._io(self.port.write, b''.join(requests))
         replies = []

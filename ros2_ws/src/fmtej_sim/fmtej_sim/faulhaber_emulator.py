@@ -159,6 +159,8 @@ class EmulatedDrive:
     def _u(self, arg):
         if self._need(arg, -self.motor.voltage_full_scale, self.motor.voltage_full_scale):
             return INVALID
+        if self.overtemperature:
+            return OVERTEMPERATURE
         if self.mode != 'voltage':
             return NOT_AVAILABLE
         self.u_value = arg
@@ -166,6 +168,8 @@ class EmulatedDrive:
     def _v(self, arg):
         if self._need(arg, -30000, 30000):
             return INVALID
+        if self.overtemperature:
+            return OVERTEMPERATURE
         if self.mode != 'velocity':
             return NOT_AVAILABLE
         self.target_rpm = arg

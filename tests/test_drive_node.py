@@ -1,0 +1,260 @@
+"""The drive node in one process (tier 2) against the emulated motion controller on a pty.
+
+A private rclpy Context; the node opens the emulator's pty (through a symlink, so the port
+"returns" at the same path after a vanish) as a real serial port with pyserial. The test drives
+the lifecycle transitions directly and checks what the emulated drive was left in: enabled or
+not, the output voltage, the mode. The emulator's motor is stepped by the test (motor held at
+rest) so that GRC reports the current the commanded voltage drives.
+"""
+
+import math
+import time
+
+import pytest
+
+rclpy = pytest.importorskip('rclpy')
+pytest.importorskip('serial')
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
+from rclpy.context import Context  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import Float64MultiArray  # noqa: E402
+
+from fmtej_controller.drive_node import DriveNode  # noqa: E402
+from fmtej_controller.faulhaber import MotorModel  # noqa: E402
+from fmtej_sim.faulhaber_emulator import FaulhaberEmulator  # noqa: E402
+
+MODEL = MotorModel()
+TAU = 0.1
+
+
+class Harness:
+    def __init__(self, tmp_path, **params):
+        self.emulator = FaulhaberEmulator(baud=115200,
+                                          link_path=str(tmp_path / 'mcdc')).start()
+        self.drive = self.emulator.drive
+        self.context = Context()
+        rclpy.init(context=self.context)
+        overrides = dict(port=self.emulator.path, rate_hz=100.0, reply_timeout_s=0.05,
+                         command_timeout_s=0.2, joint_offset_rad=-0.68, slow_query_every=5)
+        overrides.update(params)
+        self.node = DriveNode(context=self.context, parameter_overrides=[
+            Parameter(k, value=v) for k, v in overrides.items()])
+        self.peer = rclpy.create_node('fmtej_test_peer', context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.executor.add_node(self.peer)
+        self.joints, self.diagnostics = [], []
+        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        self.peer.create_subscription(JointState, 'joint_states', self.joints.append,
+                                      qos_profile_sensor_data)
+        self.peer.create_subscription(DiagnosticArray, '/diagnostics',
+                                      lambda m: self.diagnostics.append(m.status[0]), reliable)
+        self.command_pub = self.peer.create_publisher(Float64MultiArray,
+                                                      'effort_controller/commands', reliable)
+        self.spin_until(lambda: self.node.count_subscribers('joint_states') >= 1
+                        and self.peer.count_subscribers('effort_controller/commands') >= 1, 10)
+
+    @property
+    def state(self):
+        return self.node._state_machine.current_state[1]
+
+    def spin(self, seconds, command=None):
+        """Spin, stepping the motor at rest and publishing ``command`` at about 50 Hz."""
+        end = time.monotonic() + seconds
+        last = 0.0
+        while time.monotonic() < end:
+            if command is not None and time.monotonic() - last > 0.02:
+                self.command_pub.publish(Float64MultiArray(data=[command]))
+                last = time.monotonic()
+            self.drive.electrical_step(0.0, 1e-3)
+            self.executor.spin_once(timeout_sec=0.002)
+
+    def spin_until(self, condition, timeout, command=None):
+        end = time.monotonic() + timeout
+        while not condition():
+            assert time.monotonic() < end, 'condition not reached'
+            self.spin(0.01, command)
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.peer.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+        self.emulator.stop()
+
+
+@pytest.fixture
+def harness(tmp_path):
+    h = Harness(tmp_path)
+    yield h
+    h.close()
+
+
+def _u_for(tau, rpm=0.0):
+    return MODEL.command(tau, rpm).u
+
+
+def test_lifecycle_transitions_leave_the_drive_as_they_say(harness):
+    h, d = harness, harness.drive
+    assert h.node.trigger_configure().name == 'SUCCESS'
+    assert (d.answer_mode, d.mode, d.encoder_counts, d.peak_ma, d.continuous_ma,
+            d.enabled) == (2, 'voltage', 2048, 3500, 1300, False)
+    assert h.node.trigger_activate().name == 'SUCCESS'
+    assert d.enabled and d.u_value == 0
+    h.spin_until(lambda: d.u_value == _u_for(TAU), 5.0, command=TAU)
+    h.spin(0.3, command=TAU)
+    # joint_states: the encoder's angle plus the offset, and the torque of the measured
+    # current (the motor at rest: U / R) through kM, N, eta: the commanded torque.
+    last = h.joints[-1]
+    assert last.name == ['shoulder']
+    assert last.position[0] == pytest.approx(-0.68) and last.velocity[0] == 0.0
+    assert last.effort[0] == pytest.approx(TAU, abs=0.002)
+    assert h.node.trigger_deactivate().name == 'SUCCESS'
+    assert not d.enabled and d.u_value == 0
+    assert h.node.trigger_cleanup().name == 'SUCCESS' and h.node._port is None
+    assert h.node.trigger_configure().name == 'SUCCESS'
+    assert h.node.trigger_activate().name == 'SUCCESS' and d.enabled
+    assert h.node.trigger_shutdown().name == 'SUCCESS'
+    assert not d.enabled and h.state == 'finalized'
+
+
+def test_diagnostics_report_rate_round_trip_current_temperature_status(harness):
+    h = harness
+    h.node.trigger_configure()
+    h.node.trigger_activate()
+    h.spin(1.2, command=TAU)
+    status = h.node.diagnostics()
+    values = {kv.key: kv.value for kv in status.values}
+    assert status.level == DiagnosticStatus.OK, status.message
+    assert 50.0 < float(values['rate_hz']) < 120.0     # about the 100 Hz asked for
+    assert 0.0 < float(values['round_trip_mean_ms']) < 20.0
+    assert float(values['current_a']) == pytest.approx(MODEL.current_for_torque(TAU), abs=0.01)
+    assert 'temperature_c' in values and values['status'] == 'none'
+    assert h.diagnostics, 'no /diagnostics message'
+
+
+def test_no_command_for_the_timeout_means_zero_output_and_a_message(harness):
+    h, d = harness, harness.drive
+    h.node.trigger_configure()
+    h.node.trigger_activate()
+    h.spin_until(lambda: d.u_value == _u_for(TAU), 5.0, command=TAU)
+    h.spin_until(lambda: d.u_value == 0, 2.0)     # commands stop: within the 0.2 s timeout
+    assert d.enabled, 'a command timeout zeroes the output, it does not disable'
+    assert 'zero output' in h.node.diagnostics().message
+    h.spin_until(lambda: d.u_value == _u_for(TAU), 5.0, command=TAU)
+    assert h.node.diagnostics().message == 'active'
+
+
+def test_configure_fails_cleanly_without_a_port(tmp_path):
+    h = Harness(tmp_path, port=str(tmp_path / 'no-such-port'))
+    try:
+        assert h.node.trigger_configure().name == 'FAILURE'
+        assert h.state == 'unconfigured'
+        assert 'port' in h.node.diagnostics().message
+    finally:
+        h.close()
+
+
+def test_one_dropped_reply_is_retried_and_the_node_stays_active(harness):
+    h, d = harness, harness.drive
+    h.node.trigger_configure()
+    h.node.trigger_activate()
+    h.spin(0.1, command=TAU)
+    h.emulator.inject('drop')
+    h.spin(0.3, command=TAU)
+    assert h.state == 'active' and d.enabled
+    assert h.node._cycle.client.stats.retries == 1
+
+
+FAULTS = ['garbage', 'unknown', 'drop_twice', 'overtemperature', 'vanish']
+
+
+@pytest.mark.parametrize('fault', FAULTS)
+def test_each_fault_disables_the_motor_reports_and_reconfigures(harness, fault):
+    h, d = harness, harness.drive
+    assert h.node.trigger_configure().name == 'SUCCESS'
+    assert h.node.trigger_activate().name == 'SUCCESS'
+    h.spin_until(lambda: d.u_value == _u_for(TAU), 5.0, command=TAU)
+    if fault == 'drop_twice':
+        h.emulator.inject('drop', 2)
+    elif fault == 'overtemperature':
+        d.inject_overtemperature()
+    elif fault == 'vanish':
+        h.emulator.vanish()
+    else:
+        h.emulator.inject(fault)
+    # Overtemperature: the drive disables itself, answers the next U with its error string and
+    # sets OST bit 7 (either makes the node fault).
+    h.spin_until(lambda: h.state == 'unconfigured', 5.0, command=TAU)
+    status = h.node.diagnostics()
+    assert status.level == DiagnosticStatus.ERROR
+    expected = {'garbage': 'noise', 'unknown': 'Unknown command', 'drop_twice': 'no reply',
+                'overtemperature': 'overtemperature', 'vanish': 'serial port failed'}[fault]
+    assert expected.lower() in status.message.lower(), status.message
+    if fault == 'vanish':
+        assert 'could not disable' in status.message or 'no port' in status.message
+        assert h.node.trigger_configure().name == 'FAILURE'       # the port is still gone
+        h.emulator.restore()
+    else:
+        assert not d.enabled, 'the motor must end disabled'
+        assert 'drive disabled' in status.message
+    if fault == 'overtemperature':
+        d.overtemperature = False                                  # it cooled down
+    assert h.node.trigger_configure().name == 'SUCCESS'
+    assert not d.enabled, 'configure leaves the drive disabled'
+    assert h.node.trigger_activate().name == 'SUCCESS' and d.enabled
+    h.spin_until(lambda: d.u_value == _u_for(TAU), 5.0, command=TAU)
+    assert h.node.trigger_deactivate().name == 'SUCCESS' and not d.enabled
+
+
+def test_activate_refused_by_an_overheated_drive_ends_unconfigured_and_disabled(harness):
+    h, d = harness, harness.drive
+    h.node.trigger_configure()
+    d.inject_overtemperature()
+    assert h.node.trigger_activate().name == 'ERROR'
+    assert h.state == 'unconfigured' and not d.enabled
+    assert 'cool down' in h.node.diagnostics().message
+
+
+def test_destroying_an_active_node_disables_the_drive(tmp_path):
+    h = Harness(tmp_path)
+    try:
+        h.node.trigger_configure()
+        h.node.trigger_activate()
+        h.spin_until(lambda: h.drive.u_value == _u_for(TAU), 5.0, command=TAU)
+        assert h.drive.enabled
+    finally:
+        h.close()
+    assert not h.drive.enabled and h.drive.u_value == 0
+
+
+def test_velocity_saturation_strategy_end_to_end(tmp_path):
+    h = Harness(tmp_path, torque_strategy='velocity_saturation')
+    d = h.drive
+    try:
+        h.node.trigger_configure()
+        assert d.mode == 'velocity'
+        h.node.trigger_activate()
+        ma = round(1000 * MODEL.current_for_torque(TAU))
+        h.spin_until(lambda: (d.peak_ma, d.target_rpm) == (ma, 10000), 5.0, command=TAU)
+        h.spin(0.3, command=TAU)
+        # The motor held at rest: the speed loop saturates, the limiter holds |i| = LPC.
+        assert d.current == pytest.approx(ma / 1000.0)
+        assert h.joints[-1].effort[0] == pytest.approx(TAU, abs=0.002)
+        assert h.node.trigger_deactivate().name == 'SUCCESS' and not d.enabled
+    finally:
+        h.close()
+
+
+def test_a_bad_strategy_fails_configure_with_the_choices(tmp_path):
+    h = Harness(tmp_path, torque_strategy='current')
+    try:
+        assert h.node.trigger_configure().name == 'FAILURE'
+        assert 'velocity_saturation' in h.node.diagnostics().message
+        assert math.isfinite(h.node.get_parameter('rate_hz').value)
+    finally:
+        h.close()
