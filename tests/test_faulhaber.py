@@ -43,6 +43,9 @@ class ScriptedPort:
         self._pending = b'' if reply is None else reply
 
     def read_until(self, expected):
+        if expected in self._pending:
+            out, _, self._pending = self._pending.partition(expected)
+            return out + expected
         out, self._pending = self._pending, b''
         return out
 
@@ -93,8 +96,8 @@ def test_a_partial_reply_counts_as_a_timeout():
     assert FaulhaberClient(port).query('GN') == -7
 
 
-@pytest.mark.parametrize('reply, name', [(b'\x9f\x00#12\r\n', 'POS'), (b'OK\r\n', 'POS'),
-                                         (b'123\r\n', 'EN')])
+@pytest.mark.parametrize('reply, name', [(b'\x9f\x00#12\r\n', 'POS'), (b'1.5\r\n', 'POS'),
+                                         (b'Hello\r\n', 'EN')])
 def test_wrong_answers_are_protocol_errors(reply, name):
     client = FaulhaberClient(ScriptedPort([reply]))
     with pytest.raises(DriveProtocolError):
@@ -440,3 +443,16 @@ def test_emulator_timing_does_not_spin_forever():
     port.close()
     emulator.stop()
     assert time.monotonic() - t0 < 2.0
+
+
+def test_a_late_answer_of_the_previous_request_is_skipped():
+    # The OK of a command that timed out arrives as the first reply to the next query, and
+    # a late number as the first reply to a command: each is skipped once, counted as stale.
+    client = FaulhaberClient(ScriptedPort([b'OK\r\n1234\r\n']))
+    assert client.query('POS') == 1234 and client.stats.stale == 1
+    client = FaulhaberClient(ScriptedPort([b'55\r\nOK\r\n']))
+    client.command('EN')
+    assert client.stats.stale == 1
+    # Garbage is no valid answer of another request: still a protocol error.
+    with pytest.raises(DriveProtocolError):
+        FaulhaberClient(ScriptedPort([b'#\xfe\r\n1\r\n'])).query('POS')

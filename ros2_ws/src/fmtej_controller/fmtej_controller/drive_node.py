@@ -108,6 +108,10 @@ class DriveNode(LifecycleNode):
         self.declare_parameter('pipeline_queries', False, ParameterDescriptor(
             description='send a cycle\'s queries in one batch (one drive on the line only)',
             **ro))
+        self.declare_parameter('send_on_command', False, ParameterDescriptor(
+            description='send each effort command to the drive when it arrives (one U '
+                        'exchange per command) instead of at the next cycle: less delay, '
+                        'more line time; the cycle then only reads', **ro))
         self.declare_parameter('slow_query_every', 20, ParameterDescriptor(
             description='read OST and TEM (alternately) every this many cycles', **ro,
             integer_range=[IntegerRange(from_value=1, to_value=100000, step=0)]))
@@ -137,6 +141,8 @@ class DriveNode(LifecycleNode):
         self._temperature = None
         self._reading = None
         self._last_cmd = None
+        self._send_on_command = False
+        self._sent = False
         self.create_timer(1.0, self._publish_diagnostics)
 
     # --- helpers ----------------------------------------------------------------------------
@@ -242,6 +248,9 @@ class DriveNode(LifecycleNode):
         self._window_start = time.monotonic()
         self._cycle.client.stats.take_rtts()
         self._every = int(self.get_parameter('slow_query_every').value)
+        self._send_on_command = bool(self.get_parameter('send_on_command').value)
+        self._sent = False
+        self._reading = None
         self._timer = self.create_timer(1.0 / self.get_parameter('rate_hz').value,
                                         self._step)
         self._status = 'active'
@@ -301,6 +310,25 @@ class DriveNode(LifecycleNode):
             return
         self._command = data[0]
         self._command_time = time.monotonic()
+        if self._send_on_command and self._timer is not None and self._reading is not None:
+            self._exchange(lambda: self._send(self._reading.motor_rpm))
+
+    def _send(self, motor_rpm):
+        self._last_cmd = self._cycle.send(self._wanted_torque(), motor_rpm)
+        self._sent = True
+
+    def _exchange(self, action):
+        """Run serial I/O; a drive failure takes the node to ErrorProcessing."""
+        try:
+            action()
+            return True
+        except FaulhaberError as exc:
+            self._fault = str(exc)
+            self._status = 'fault: ' + self._fault
+            self.get_logger().error(f'drive fault: {exc}')
+            self._stop_timer()
+            self.trigger_deactivate()           # on_deactivate -> ERROR -> on_error
+            return False
 
     def _wanted_torque(self):
         timeout = self.get_parameter('command_timeout_s').value
@@ -318,29 +346,12 @@ class DriveNode(LifecycleNode):
         return self._command
 
     def _step(self):
-        cycle = self._cycle
-        if cycle is None:
+        if self._cycle is None:
             return
-        try:
-            reading = cycle.read()
-            every = self._every
-            if self._count % every == 0:
-                if (self._count // every) % 2 == 0:
-                    self._ost = cycle.client.query('OST')
-                    if self._ost >> OVERTEMPERATURE_BIT & 1:
-                        raise DriveFault('the drive reports overtemperature (OST bit 7) and '
-                                         'has disabled itself: let the motor cool down, then '
-                                         'configure and activate again')
-                else:
-                    self._temperature = cycle.client.query('TEM')
-            self._last_cmd = cycle.send(self._wanted_torque(), reading.motor_rpm)
-        except FaulhaberError as exc:
-            self._fault = str(exc)
-            self._status = 'fault: ' + self._fault
-            self.get_logger().error(f'drive fault: {exc}')
-            self._stop_timer()
-            self.trigger_deactivate()           # on_deactivate -> ERROR -> on_error
+        box = []
+        if not self._exchange(lambda: box.append(self._read_and_send())):
             return
+        reading = box[0]
         self._reading = reading
         self._count += 1
         self._window_cycles += 1
@@ -348,6 +359,26 @@ class DriveNode(LifecycleNode):
                          velocity=[reading.velocity], effort=[reading.effort])
         msg.header.stamp = self.get_clock().now().to_msg()
         self._joint_pub.publish(msg)
+
+    def _read_and_send(self):
+        cycle = self._cycle
+        reading = cycle.read()
+        every = self._every
+        if self._count % every == 0:
+            if (self._count // every) % 2 == 0:
+                self._ost = cycle.client.query('OST')
+                if self._ost >> OVERTEMPERATURE_BIT & 1:
+                    raise DriveFault('the drive reports overtemperature (OST bit 7) and '
+                                     'has disabled itself: let the motor cool down, then '
+                                     'configure and activate again')
+            else:
+                self._temperature = cycle.client.query('TEM')
+        # With send_on_command the command went out when it arrived; the cycle sends only
+        # when none did since the last cycle (the timeout's zero, or a first command).
+        if not (self._send_on_command and self._sent):
+            self._send(reading.motor_rpm)
+        self._sent = False
+        return reading
 
     # --- diagnostics ------------------------------------------------------------------------
 

@@ -104,6 +104,14 @@ def is_error_reply(text):
     return _normal(text) in {_normal(e) for e in ERROR_REPLIES}
 
 
+def _is_ok(reply):
+    return reply.strip().upper() == 'OK'
+
+
+def _is_integer(reply):
+    return re.fullmatch(r'\s*-?\d+\s*', reply) is not None
+
+
 def format_command(name, argument=None, node=None):
     """The request bytes: ``[node]NAME[argument]`` + CR, e.g. ``format_command('U', -120)``."""
     if not name.isalpha():
@@ -166,8 +174,13 @@ class FaulhaberClient:
             return None
         return raw[:-2].decode('ascii', errors='replace')
 
-    def exchange(self, request):
-        """Send one request (bytes with CR) and return its reply text (without CR LF)."""
+    def exchange(self, request, stale=None):
+        """Send one request (bytes with CR) and return its reply text (without CR LF).
+
+        :param stale: a predicate on a reply that marks it as the late answer of an earlier
+            request (an ``OK`` where a number is due, a number where ``OK`` is due); one such
+            reply is skipped and the next one read (a resynchronisation after a timeout).
+        """
         self.discard_stale()
         for attempt in range(self.retries + 1):
             if attempt:
@@ -176,6 +189,9 @@ class FaulhaberClient:
             t0 = time.monotonic()
             self._io(self.port.write, request)
             reply = self._read_reply()
+            if reply is not None and stale is not None and stale(reply):
+                self.stats.stale += 1
+                reply = self._read_reply()
             if reply is not None:
                 rtt = time.monotonic() - t0
                 self.stats.exchanges += 1
@@ -202,7 +218,7 @@ class FaulhaberClient:
     def command(self, name, argument=None):
         """A command that is not a query: the drive (in ANSW2) must answer OK."""
         request = format_command(name, argument, self.node)
-        reply = self._check(request, self.exchange(request))
+        reply = self._check(request, self.exchange(request, stale=_is_integer))
         if reply.strip().upper() != 'OK':
             raise DriveProtocolError(f'expected OK to {request.decode("ascii").strip()!r}, '
                                      f'got {reply!r} (is the drive in ANSW2?)')
@@ -224,7 +240,8 @@ class FaulhaberClient:
     def query(self, name):
         """An integer query (POS, GN, GRC, OST, TEM, ...)."""
         request = format_command(name, None, self.node)
-        return self._integer(request, self._check(request, self.exchange(request)))
+        return self._integer(request, self._check(request, self.exchange(request,
+                                                                         stale=_is_ok)))
 
     def query_many(self, names, pipeline=False):
         """Several integer queries; with ``pipeline`` all requests go out before the first
@@ -237,8 +254,13 @@ class FaulhaberClient:
         t0 = time.monotonic()
         self._io(self.port.write, b''.join(requests))
         replies = []
-        for _ in requests:
+        skip = 1
+        while len(replies) < len(requests):
             reply = self._read_reply()
+            if reply is not None and skip and _is_ok(reply):
+                skip -= 1                     # the late OK of an earlier command
+                self.stats.stale += 1
+                continue
             if reply is None:
                 self.stats.retries += 1
                 self._io(self.port.reset_input_buffer)

@@ -10,6 +10,8 @@ the vision node takes over) and the true state on ``sim/ground_truth``; it does 
 only: the serial line is.
 """
 
+import sys
+
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -35,6 +37,10 @@ class RigEmulatorNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('fmtej_rig_emulator', **kwargs)
+        # The emulator's serving thread shares the GIL with the 1 kHz plant step; at Python's
+        # default 5 ms switch interval every answer waited for it (measured: 5 ms round trips
+        # instead of 1.4 ms at 115200 baud).
+        sys.setswitchinterval(2e-4)
         ro = dict(read_only=True)
         self.declare_parameter('preset', 'rig', ParameterDescriptor(
             description=f'plant preset: {", ".join(preset_names())}', **ro))
