@@ -18,7 +18,7 @@ import pytest
 rclpy = pytest.importorskip('rclpy')
 pytest.importorskip('serial')
 
-from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
 from geometry_msgs.msg import PointStamped  # noqa: E402
 from lifecycle_msgs.msg import Transition  # noqa: E402
 from lifecycle_msgs.srv import ChangeState, GetState  # noqa: E402
@@ -205,7 +205,7 @@ def test_the_drive_reports_the_torque_the_controller_commands(hil_loop):
     series, status, state, logs = hil_loop
     eff = np.array(series['effort'])
     assert len(eff) > 0.5 * DURATION * DRIVE_RATE, f'joint_states too sparse\n{logs}'
-    assert any(s.level == 0 for s in status), 'the drive never reported OK'
+    assert any(s.level == DiagnosticStatus.OK for s in status), 'the drive never reported OK'
     assert state == 'inactive'
 
 
