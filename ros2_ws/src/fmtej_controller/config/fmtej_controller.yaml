@@ -14,3 +14,26 @@ fmtej_controller:
     e_max_m: 0.003          # e_max of eq. (10), m
     de_max_mps: 0.03        # e'_max of eq. (10), m/s
     torque_limit_nm: 0.5    # shoulder torque saturation, +-N m
+
+# The Faulhaber drive node (issue #6, docs/drive.md): a lifecycle node; configure and activate
+# it (ChangeState service) before it moves the motor. Motor figures: the 2342L012 values of the
+# issue (not yet checked against the data sheet); replace them with the sheet's.
+fmtej_drive:
+  ros__parameters:
+    port: /dev/ttyUSB0          # device path or pyserial URL
+    baud: 115200                # the drive's BAUD setting, 8N1
+    rate_hz: 100.0              # drive cycle; ~180 Hz is the most 115200 baud gave (bench)
+    reply_timeout_s: 0.05       # one retry after it, then the node faults
+    command_timeout_s: 0.1      # no effort command this long: zero output
+    torque_strategy: voltage    # or velocity_saturation
+    encoder_counts: 2048        # IE2-512, x4
+    joint_offset_rad: 0.0       # joint angle at encoder position 0 (power-up / homing)
+    gear_ratio: 14.0
+    gear_efficiency: 0.8
+    torque_constant_nm_per_a: 0.0134
+    back_emf_v_per_rpm: 0.0014
+    resistance_ohm: 1.9
+    supply_voltage_v: 12.0
+    torque_limit_nm: 0.5
+    peak_current_a: 3.5         # LPC
+    continuous_current_a: 1.3   # LCC

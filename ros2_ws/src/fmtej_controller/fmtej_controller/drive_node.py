@@ -35,8 +35,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from fmtej_controller.faulhaber import (decode_status, DriveConfigError, DriveCycle,
-                                        DrivePortError, FaulhaberClient, FaulhaberError, MotorModel,
-                                        STRATEGIES)
+                                        DrivePortError, FaulhaberClient, FaulhaberError,
+                                        MotorModel, STRATEGIES)
 from fmtej_controller.node_runner import run_node
 
 OVERTEMPERATURE_BIT = 7
