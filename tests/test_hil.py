@@ -77,11 +77,31 @@ class Probe:
                 assert proc.poll() is None, f'{name} died:\n{stop_process(proc)}'
             self.executor.spin_once(timeout_sec=0.05)
 
-    def call(self, client, request, procs):
+    def call(self, client, request, procs, timeout=20.0):
+        """The response, or None if none came within ``timeout`` s."""
         self.spin_until(lambda: client.service_is_ready(), 20.0, procs)
         future = client.call_async(request)
-        self.spin_until(future.done, 20.0, procs)
-        return future.result()
+        end = time.monotonic() + timeout
+        while not future.done() and time.monotonic() < end:
+            for name, proc in procs.items():
+                assert proc.poll() is None, f'{name} died:\n{stop_process(proc)}'
+            self.executor.spin_once(timeout_sec=0.05)
+        return future.result() if future.done() else None
+
+    def transition(self, change, get, transition, goal, procs):
+        """Request a lifecycle transition and check the node reached ``goal``. A response lost
+        to the service-discovery race (the request arrives before the reply path is matched)
+        is recovered by asking the state."""
+        response = self.call(change, ChangeState.Request(
+            transition=Transition(id=transition)), procs, timeout=10.0)
+        if response is not None:
+            assert response.success, f'transition {transition} failed'
+        for _ in range(5):
+            state = self.call(get, GetState.Request(), procs, timeout=5.0)
+            if state is not None:
+                assert state.current_state.label == goal, state.current_state.label
+                return
+        raise AssertionError('no answer from the drive node\'s lifecycle services')
 
     def close(self):
         self.executor.shutdown()
@@ -150,16 +170,12 @@ def hil_loop(tmp_path_factory):
         procs['controller'] = _controller()
         change = probe.node.create_client(ChangeState, '/fmtej_drive/change_state')
         get = probe.node.create_client(GetState, '/fmtej_drive/get_state')
-        for transition in (Transition.TRANSITION_CONFIGURE, Transition.TRANSITION_ACTIVATE):
-            response = probe.call(change, ChangeState.Request(
-                transition=Transition(id=transition)), procs)
-            assert response.success, f'transition {transition} failed'
-        assert probe.call(get, GetState.Request(), procs).current_state.label == 'active'
+        for transition, goal in ((Transition.TRANSITION_CONFIGURE, 'inactive'),
+                                 (Transition.TRANSITION_ACTIVATE, 'active')):
+            probe.transition(change, get, transition, goal, procs)
         _run_until_duration(probe, procs)
-        response = probe.call(change, ChangeState.Request(
-            transition=Transition(id=Transition.TRANSITION_DEACTIVATE)), procs)
-        assert response.success
-        state = probe.call(get, GetState.Request(), procs).current_state.label
+        probe.transition(change, get, Transition.TRANSITION_DEACTIVATE, 'inactive', procs)
+        state = 'inactive'
     finally:
         probe.close()
         logs = ''.join(f'--- {n}\n{stop_process(p)}' for n, p in procs.items())
