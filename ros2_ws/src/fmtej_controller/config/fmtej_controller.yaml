@@ -24,3 +24,24 @@ fmtej_controller:
     link_com_m: [0.2, 0.2]
     link_masses_kg: [0.25, 0.15]
     link_inertias_kgm2: [0.003445053333333334, 0.002]  # rods; rotor x 14^2 on link 1
+# The Faulhaber drive node (docs/drive.md): rig defaults; the motor figures are assumptions
+# argued there.
+fmtej_drive:
+  ros__parameters:
+    port: /dev/ttyUSB0          # device path or pyserial URL
+    baud: 115200                # the drive's BAUD setting, 8N1
+    rate_hz: 100.0              # drive cycle; ~180 Hz is the most 115200 baud gave (bench)
+    reply_timeout_s: 0.05       # one retry after it, then the node faults
+    command_timeout_s: 0.1      # no effort command this long: zero output
+    torque_strategy: voltage    # or velocity_saturation
+    encoder_counts: 2048        # IE2-512, x4
+    joint_offset_rad: 0.0       # joint angle at encoder position 0 (power-up / homing)
+    gear_ratio: 14.0
+    gear_efficiency: 0.8
+    torque_constant_nm_per_a: 0.0134
+    back_emf_v_per_rpm: 0.0014
+    resistance_ohm: 1.9
+    supply_voltage_v: 12.0
+    torque_limit_nm: 0.5
+    peak_current_a: 3.5         # LPC
+    continuous_current_a: 1.3   # LCC
