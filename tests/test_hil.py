@@ -35,8 +35,8 @@ DURATION = 20.0          # s of reference; case 2 settles in about 7 s on the ri
 # Controller rate (Hz), the same in both loops: the drive's cycle (100 Hz, docs/drive.md) gives
 # a fresh shoulder sample each controller step; the law's derivative terms see repeated samples
 # when it runs faster than its measurements (measured: a limit cycle at 500 Hz over 100 Hz).
-RATE = 100.0
-FILTER_HZ = 40.0         # the command low-pass must stay below RATE / 2
+RATE = 1000.0
+FILTER_HZ = 100.0        # the default command low-pass
 DRIVE_RATE = 100.0       # drive cycle (Hz): the default
 Q0 = (-0.68, 1.57)
 RIG_ARM = arm_arguments(build_plant(preset_dict('rig')).arm)
@@ -139,7 +139,9 @@ def direct_loop():
     procs = {'controller': _controller(),
              'plant': start_node('fmtej_sim', 'plant_node', [
                  '-p', 'preset:=rig', '-p', 'sim_time:=false',
-                 '-p', f'initial_q:=[{Q0[0]},{Q0[1]}]'])}
+                 '-p', f'initial_q:=[{Q0[0]},{Q0[1]}]',
+                 # the encoder sampled at the drive's cycle, as the drive node reads it
+                 '-p', f'shoulder_rate_hz:={DRIVE_RATE}'])}
     probe = Probe()
     try:
         _run_until_duration(probe, procs)
@@ -196,7 +198,8 @@ def test_hil_loop_matches_the_direct_loop(direct_loop, hil_loop):
           f'{ss_direct * 1e3:.3f} mm ({n_direct} steps); drive rate '
           f'{np.median(rates) if rates else float("nan"):.1f} Hz, mean round trip '
           f'{np.nanmedian(rtts) if rtts else float("nan"):.3f} ms')
-    assert n_hil > 0.25 * DURATION * RATE, f'too few control steps\n{logs}'
+    # One control step per fresh shoulder sample (fresh_samples_only): the drive's cycle.
+    assert n_hil > 0.25 * DURATION * DRIVE_RATE, f'too few control steps\n{logs}'
     # Physics that holds on any machine: the loop is closed through the serial line: the
     # error of the last 2 s is a fraction of that of the first 2 s (the 0.2 m step).
     ref = dict(series['ref'])

@@ -70,6 +70,10 @@ class ControllerNode(Node):
             description='wall-clock seconds without any measurement after which zero torque '
             'is commanded even when the node clock stands still (sim time with a dead /clock)',
             floating_point_range=_range(0.01, 60.0)))
+        self.declare_parameter('fresh_samples_only', True, ParameterDescriptor(
+            read_only=True, description='compute and publish only on a new shoulder sample (a '
+            'new stamp); a tick without one does nothing: a timer faster than the drive must '
+            'not feed the law repeated samples, nor flood the drive with commands'))
         self.declare_parameter('filter_cutoff_hz', 100.0, ParameterDescriptor(
             read_only=True, description='command low-pass cut-off (Hz), 0 = off'))
         for name, default in (('link_lengths_m', [0.4, 0.4]), ('link_com_m', [0.2, 0.2]),
@@ -92,6 +96,7 @@ class ControllerNode(Node):
                              f'got {name!r}')
         self._trajectory = PAPER_TRAJECTORIES[name]()
         self._period = 1.0 / gp('control_rate_hz').value
+        self._fresh_only = bool(gp('fresh_samples_only').value)
         self._controller = TaskSpaceController(self._arm, self._config_from({}))
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
@@ -113,6 +118,8 @@ class ControllerNode(Node):
         self._enabled = True
         self._start = None
         self._last_step = None       # node-clock time of the last control step (s)
+        self._last_sample = None     # stamp of the shoulder sample the last step used (s)
+        self._last_tau = None        # the last command computed
         self._status = 'starting'
         self._steps = 0
         self._timing = TimingStats()
@@ -211,7 +218,7 @@ class ControllerNode(Node):
     def _hold(self, reason):
         """Command zero torque and say why; the next active step starts a fresh dt."""
         self._status = reason + ': commanding zero torque'
-        self._last_step = None
+        self._last_step = self._last_tau = None
         self._publish_command([0.0])
 
     def _step(self):
@@ -228,6 +235,9 @@ class ControllerNode(Node):
             return
         if self._start is None:
             self._start = now
+        sample = self._joints['shoulder'][3]
+        if self._fresh_only and self._last_tau is not None and sample == self._last_sample:
+            return                   # no new sample: the plant or drive holds the last command
         # The elapsed time, not the nominal period: a timer that drops a tick (sim time on a
         # busy machine does) must still integrate over the time that passed. A gap is bounded
         # by the stale timeout, beyond which the step above holds instead.
@@ -242,6 +252,7 @@ class ControllerNode(Node):
             self._hold(str(exc))
             return
         self._status = out.status or 'running'
+        self._last_sample, self._last_tau = sample, out.tau
         self._publish_command(out.tau)
         self._timing.latency(now - self._joints['shoulder'][3], now - self._joints['elbow'][3])
         stamp = self.get_clock().now().to_msg()

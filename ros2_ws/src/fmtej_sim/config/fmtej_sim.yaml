@@ -16,6 +16,7 @@ fmtej_plant:
     sim_time: true              # publish /clock; the other nodes then run with use_sim_time
     time_scale: 1.0             # simulated seconds per wall second (sim time only)
     wait_for_subscribers: 0     # hold at t = 0 until this many joint_states readers match
+    shoulder_rate_hz: 0.0       # shoulder samples on joint_states (drive cycle), Hz; 0: every step
     elbow_rate_hz: 0.0          # elbow samples on vision/joint_states, Hz (0: every step)
     elbow_latency_s: 0.0        # sample-to-publication delay of the elbow, s
 fmtej_recorder:

@@ -77,6 +77,10 @@ class PlantNode(Node):
             description='hold the simulation at t = 0 until joint_states has this many '
             'matched subscriptions and the effort command a matched publisher (0: start '
             'at once); so a graph sees the run from its first step', **ro))
+        self.declare_parameter('shoulder_rate_hz', 0.0, ParameterDescriptor(
+            description='rate of the shoulder samples on joint_states (Hz; 0: every step), '
+            'like the drive\'s cycle (100 Hz on the rig, docs/drive.md)', **ro,
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=10000.0)]))
         self.declare_parameter('elbow_rate_hz', 0.0, ParameterDescriptor(
             description='rate of the elbow samples on vision/joint_states (Hz; 0: every '
             'step), like a camera frame rate', **ro,
@@ -104,8 +108,8 @@ class PlantNode(Node):
         self._commands_received = 0
         self._waiting_for = int(gp('wait_for_subscribers').value)
         self._stop_after = float(gp('stop_after_s').value)
-        rate = gp('elbow_rate_hz').value
-        self._elbow_every = max(1, round(gp('rate_hz').value / rate)) if rate > 0 else 1
+        self._shoulder_every = self._every(gp('shoulder_rate_hz').value)
+        self._elbow_every = self._every(gp('elbow_rate_hz').value)
         self._elbow_latency = float(gp('elbow_latency_s').value)
         self._elbow_queue = deque()     # (sample time s, JointState) not yet published
         self._steps = 0
@@ -140,6 +144,10 @@ class PlantNode(Node):
             return Time(nanoseconds=int(round(self._plant.t * 1e9))).to_msg()
         return self.get_clock().now().to_msg()
 
+    def _every(self, rate_hz):
+        """Publish every k-th step for a sample rate (0: every step)."""
+        return max(1, round(self.get_parameter('rate_hz').value / rate_hz)) if rate_hz else 1
+
     def _ready(self):
         """False while the graph this plant waits for is not matched yet."""
         if self._waiting_for <= 0:
@@ -164,10 +172,11 @@ class PlantNode(Node):
                               effort=[applied[0]])
         truth = JointState(name=list(JOINT_NAMES), position=list(self._plant.q),
                            velocity=list(self._plant.qd), effort=[applied[0], 0.0])
-        for msg, pub in ((shoulder, self._shoulder_pub), (truth, self._truth_pub)):
-            msg.header.stamp = stamp
-            pub.publish(msg)
+        truth.header.stamp = shoulder.header.stamp = stamp
+        self._truth_pub.publish(truth)
         self._steps += 1
+        if self._steps % self._shoulder_every == 0:
+            self._shoulder_pub.publish(shoulder)
         if self._steps % self._elbow_every == 0:
             elbow = JointState(name=['elbow'], position=[q[1]], velocity=[qd[1]])
             elbow.header.stamp = stamp          # the sample's time, published later
