@@ -1,0 +1,94 @@
+"""One frame in, joint angles out: detection -> calibration -> geometry (pure, no rclpy).
+
+:class:`VisionPipeline` is what the vision node, the benchmark and the tests call.
+"""
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from fmtej_vision.angles import arm_angles, ArmGeometry
+from fmtej_vision.detection import DetectorConfig, MarkerDetector
+from fmtej_vision.errors import FrameRejected, VisionError
+
+MARKER_ORDER = ('base', 'elbow', 'tip')
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """A frame's result.
+
+    :param q: (shoulder, elbow) joint angles (rad), wrapped to (-pi, pi].
+    :param theta: absolute link angles (theta_1, theta_2) (rad).
+    :param pixels: marker centroids (3, 2) [u, v] px, rows base, elbow, tip.
+    :param points: the same in the work plane (3, 2) [x, y] m.
+    :param measured_lengths: link lengths seen (2,) m.
+    """
+
+    q: tuple
+    theta: tuple
+    pixels: np.ndarray
+    points: np.ndarray
+    measured_lengths: tuple
+
+
+class VisionPipeline:
+    """Marker detection, pixel -> plane mapping and the angle solution of one frame.
+
+    :param calibration: :class:`fmtej_vision.calibration.Calibration`.
+    :param geometry: :class:`fmtej_vision.angles.ArmGeometry`.
+    :param detector: :class:`fmtej_vision.detection.DetectorConfig` (its markers must
+        include 'base', 'elbow' and 'tip').
+    """
+
+    def __init__(self, calibration, geometry=None, detector=None):
+        self.calibration = calibration
+        self.geometry = geometry if geometry is not None else ArmGeometry()
+        self.detector = MarkerDetector(detector if detector is not None else DetectorConfig())
+        names = {m.name for m in self.detector.config.markers}
+        if not set(MARKER_ORDER) <= names:
+            raise VisionError(f'the detector needs markers named {MARKER_ORDER}, has '
+                              f'{sorted(names)}')
+
+    def check_size(self, image):
+        c = self.calibration
+        h, w = image.shape[:2]
+        if (c.width and w != c.width) or (c.height and h != c.height):
+            raise FrameRejected(f'image is {w}x{h} but the calibration is for '
+                                f'{c.width}x{c.height}: recalibrate or fix the camera mode',
+                                'size')
+
+    def measure(self, image):
+        """:class:`Measurement` of a BGR frame (H, W, 3) uint8.
+
+        :raises FrameRejected: wrong size, a marker missing or doubled, or inconsistent
+            geometry; ``reason`` says which.
+        """
+        self.check_size(image)
+        blobs = self.detector.detect(image)
+        pixels = np.array([[blobs[n].u, blobs[n].v] for n in MARKER_ORDER])
+        points = self.calibration.pixel_to_plane(pixels)
+        angles = arm_angles(points, self.geometry)
+        return Measurement(angles.q, angles.theta, pixels, points, angles.measured_lengths)
+
+
+def annotate(image, measurement=None, message=''):
+    """A copy of the frame (BGR, or mono8 made BGR) with the detections drawn: a cross per
+    marker, the links, the angles in degrees, or the rejection message in red."""
+    out = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR) if image.ndim == 2 else image.copy()
+    if measurement is not None:
+        pts = np.rint(measurement.pixels * 16).astype(int)
+        for a, b in ((0, 1), (1, 2)):
+            cv2.line(out, tuple(pts[a]), tuple(pts[b]), (255, 255, 255), 1, cv2.LINE_AA, 4)
+        for p in pts:
+            cv2.drawMarker(out, (int(p[0] >> 4), int(p[1] >> 4)), (255, 255, 255),
+                           cv2.MARKER_CROSS, 12, 1)
+        text = (f'shoulder {np.degrees(measurement.q[0]):7.2f} deg  '
+                f'elbow {np.degrees(measurement.q[1]):7.2f} deg')
+        cv2.putText(out, text, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1,
+                    cv2.LINE_AA)
+    if message:
+        cv2.putText(out, message[:90], (8, out.shape[0] - 10), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
+                    (0, 0, 255), 1, cv2.LINE_AA)
+    return out
