@@ -11,9 +11,15 @@
   <maintainer email="fmtej@example.org">fmtej developers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>fmtej_controller</exec_depend>
+  <!-- fmtej-bench-vision and fmtej-calibrate --render draw frames with fmtej_sim's camera;
+       the node itself does not import it. -->
+  <exec_depend>fmtej_sim</exec_depend>
+
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
 
   <exec_depend>python3-numpy</exec_depend>

@@ -23,7 +23,10 @@ setup(
     license='Apache-2.0',
     tests_require=['pytest'],
     entry_points={
-        # The vision node arrives with issue #5.
-        'console_scripts': [],
+        'console_scripts': [
+            'vision_node = fmtej_vision.vision_node:main',
+            'fmtej-calibrate = fmtej_vision.calibrate:main',
+            'fmtej-bench-vision = fmtej_vision.bench_vision:main',
+        ],
     },
 )

@@ -15,7 +15,7 @@ background are grey. Two passes per frame:
    grey level of the background or the link under it.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -54,7 +54,7 @@ class DetectorConfig:
     value_min: float = 50.0
     min_area_px: float = 12.0
     max_area_px: float = 800.0
-    coarse_step: int = 2
+    coarse_step: int = 3
     chroma_floor: float = 12.0
 
     def __post_init__(self):
@@ -216,6 +216,32 @@ class MarkerDetector:
         v = float(row @ np.arange(v0, v1, dtype=np.float32)) / total
         return Blob(name, u, v, total / max(float(chroma.max()) - self.config.chroma_floor,
                                             1.0))
+
+
+def find_blobs(image, hue, config=None):
+    """Every blob (list of :class:`Blob`, sub-pixel centroids) of one hue in a BGR frame: the
+    reference markers of a calibration target. Components outside [min_area_px, max_area_px]
+    are skipped."""
+    c = config if config is not None else DetectorConfig(markers=(MarkerSpec('ref', hue),))
+    det = MarkerDetector(replace(c, markers=(MarkerSpec('ref', hue),)))
+    s = c.coarse_step
+    H, W = image.shape[:2]
+    small = (cv2.resize(image, (W // s, H // s), interpolation=cv2.INTER_NEAREST)
+             if s > 1 else image)
+    hsv = cv2.cvtColor(small, cv2.COLOR_BGR2HSV)
+    bounds = det._coarse[0]
+    mask = cv2.inRange(hsv, bounds[0][0], bounds[0][1])
+    for lo, hi in bounds[1:]:
+        mask |= cv2.inRange(hsv, lo, hi)
+    n, _, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    blobs = []
+    for i in range(1, n):
+        x, y, w, h, area = stats[i]
+        if c.min_area_px <= area * s * s <= c.max_area_px:
+            blobs.append(det._refine(image, f'ref{len(blobs)}', det._hue_lut[0],
+                                     np.array([x, y]) * s - s - 4,
+                                     np.array([x + w, y + h]) * s + s + 4))
+    return blobs
 
 
 def detect_markers(image, config=None):

@@ -1,9 +1,11 @@
-"""Launch file of fmtej_vision (a placeholder: its nodes arrive with issue #5).
+"""Launch file of fmtej_vision: the vision node with the package's parameter file.
 
-For now it starts nothing; it logs where the package's parameter file is installed.
 On a ROS 2 Jazzy install (the rig, the Docker image):
 
-    ros2 launch fmtej_vision fmtej_vision.launch.py
+    ros2 launch fmtej_vision fmtej_vision.launch.py [calibration:=/path/calibration.yaml]
+
+``calibration`` is a file written by fmtej-calibrate; it is loaded after the package's
+parameters, so its homography and camera model win.
 
 The PyPI wheel environment of scripts/bootstrap.sh has no launch package, so the imports
 below are guarded: the file still imports there (tests check it) and only
@@ -12,8 +14,11 @@ generate_launch_description() needs launch.
 
 try:
     from launch import LaunchDescription
-    from launch.actions import LogInfo
-    from launch.substitutions import PathJoinSubstitution
+    from launch.actions import DeclareLaunchArgument
+    from launch.conditions import IfCondition, UnlessCondition
+    from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
+    from launch.substitutions import PythonExpression
+    from launch_ros.actions import Node
     from launch_ros.substitutions import FindPackageShare
 except ImportError:  # no launch / launch_ros wheels on PyPI
     LaunchDescription = None
@@ -22,13 +27,19 @@ PACKAGE = 'fmtej_vision'
 
 
 def generate_launch_description():
-    """Return the launch description: for now a single LogInfo, no nodes."""
+    """Return the launch description: the vision node, optionally with a calibration file."""
     if LaunchDescription is None:
         raise RuntimeError(
             'launching needs the ROS 2 launch and launch_ros packages (ros-jazzy-launch-ros on '
             'Ubuntu); they have no PyPI wheels, so use a ROS 2 Jazzy install or the Docker image')
     params = PathJoinSubstitution([FindPackageShare(PACKAGE), 'config', PACKAGE + '.yaml'])
+    calibration = LaunchConfiguration('calibration')
+    given = PythonExpression(["'", calibration, "' != ''"])
     return LaunchDescription([
-        LogInfo(msg=[PACKAGE + ': no nodes yet (they arrive with issue #5); parameters: ',
-                     params]),
+        DeclareLaunchArgument('calibration', default_value='',
+                              description='calibration YAML written by fmtej-calibrate'),
+        Node(package=PACKAGE, executable='vision_node', name='fmtej_vision',
+             parameters=[params, calibration], condition=IfCondition(given)),
+        Node(package=PACKAGE, executable='vision_node', name='fmtej_vision',
+             parameters=[params], condition=UnlessCondition(given)),
     ])
