@@ -327,9 +327,9 @@ class Camera:
             img = cv2.GaussianBlur(img, (0, 0), p.blur_sigma_px)
         if self._noise is not None:
             size = img.size
+            # The same offset for both halves: they are the two signs of one noise sample.
             k = int(self._rng.integers(0, self._noise))
             cv2.add(img, self._noise_pos[k:k + size].reshape(img.shape), dst=img)
-            k = int(self._rng.integers(0, self._noise))
             cv2.subtract(img, self._noise_neg[k:k + size].reshape(img.shape), dst=img)
         return img
 
