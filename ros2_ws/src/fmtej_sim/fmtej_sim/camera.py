@@ -15,9 +15,10 @@ Picture. A grey background, both links as light-grey bars (no colour: chroma 0),
 coloured discs of ``marker_radius_m``: base (blue), elbow (green), tip (red), drawn with exact
 area coverage per pixel so the coverage-weighted centroid of a disc is its centre. Then, in the
 order a camera forms an image: motion blur (the markers are averaged over the exposure, the
-joints moving at ``qd``; ``q`` is the state at mid-exposure), occlusion rectangles, lighting
-gain (global, per-frame jitter and a left-right gradient), lens distortion (the ideal image is
-remapped), defocus blur and sensor noise (Gaussian, seeded). :meth:`Camera.marker_pixels` gives
+joints moving at ``qd``; ``q`` is the state at mid-exposure), lens distortion (the ideal
+picture, drawn on a canvas large enough for what the lens sees, is remapped), occlusion
+rectangles (in image pixels), lighting gain (global, per-frame jitter and a left-right
+gradient), defocus blur and sensor noise (Gaussian, seeded). :meth:`Camera.marker_pixels` gives
 the exact pixel of each marker centre in the rendered (distorted) image for tests.
 
 Timing: ``fps`` and ``latency_s`` (mid-exposure to the image's arrival) are carried for the
@@ -214,9 +215,12 @@ class Camera:
         self._H_plane_to_ideal = H / H[2, 2]
         self._rng = np.random.default_rng(p.seed)
         self._distorted = bool(np.any(self.D != 0.0))
-        shape = (p.height, p.width, 3)
-        self._background = np.full(shape, BACKGROUND_GREY, np.uint8)
         self._occlusion_boxes = [tuple(int(round(v)) for v in r) for r in p.occlusions]
+        # The ideal (undistorted) picture is drawn on a canvas at self._offset, large enough
+        # for every pixel the lens maps into the image (barrel distortion sees beyond the
+        # ideal frame), then remapped.
+        self._offset = np.zeros(2)
+        canvas = (p.height, p.width)
         if self._distorted:
             # For each pixel of the distorted image, the ideal pixel it shows.
             u, v = np.meshgrid(np.arange(p.width, dtype=np.float32),
@@ -226,8 +230,15 @@ class Camera:
                 pts, self.K, self.D, None, None, self.K,
                 (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-6)).reshape(
                     p.height, p.width, 2)
+            lo = np.floor(ideal.reshape(-1, 2).min(axis=0)) - 2
+            hi = np.ceil(ideal.reshape(-1, 2).max(axis=0)) + 2
+            self._offset = np.maximum(-lo, 0.0)
+            canvas = (int(max(hi[1], p.height) + self._offset[1]),
+                      int(max(hi[0], p.width) + self._offset[0]))
+            ideal = ideal + self._offset.astype(np.float32)
             self._map = cv2.convertMaps(ideal[..., 0].astype(np.float32),
                                         ideal[..., 1].astype(np.float32), cv2.CV_16SC2)
+        self._background = np.full(canvas + (3,), BACKGROUND_GREY, np.uint8)
         self._gain_map = None
         if p.lighting_gradient != 0.0:
             ramp = 1.0 + p.lighting_gradient * (np.arange(p.width) / (p.width - 1) - 0.5)
@@ -268,7 +279,7 @@ class Camera:
     def _ideal(self, points_xy):
         pts = np.asarray(points_xy, dtype=float).reshape(-1, 2)
         h = np.column_stack([pts, np.ones(len(pts))]) @ self._H_plane_to_ideal.T
-        return h[:, :2] / h[:, 2:3]
+        return h[:, :2] / h[:, 2:3] + self._offset
 
     def _scale_px_per_m(self, point_xy):
         depth = (self._R @ np.array([point_xy[0], point_xy[1], 0.0]) + self._t)[2]
@@ -311,6 +322,9 @@ class Camera:
 
     def _finish(self, img):
         p = self.params
+        if self._distorted:
+            img = cv2.remap(img, self._map[0], self._map[1], cv2.INTER_LINEAR,
+                            borderMode=cv2.BORDER_REPLICATE)
         for u0, v0, u1, v1 in self._occlusion_boxes:
             cv2.rectangle(img, (u0, v0), (u1, v1), (35, 35, 35), -1)
         gain = p.lighting_gain
@@ -320,9 +334,6 @@ class Camera:
             img = cv2.multiply(img, self._gain_map * gain, dtype=cv2.CV_8U)
         elif gain != 1.0:
             img = cv2.convertScaleAbs(img, alpha=gain)
-        if self._distorted:
-            img = cv2.remap(img, self._map[0], self._map[1], cv2.INTER_LINEAR,
-                            borderMode=cv2.BORDER_REPLICATE)
         if p.blur_sigma_px > 0:
             img = cv2.GaussianBlur(img, (0, 0), p.blur_sigma_px)
         if self._noise is not None:
