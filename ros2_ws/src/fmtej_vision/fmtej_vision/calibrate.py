@@ -23,8 +23,7 @@ import cv2
 import numpy as np
 import yaml
 
-from fmtej_vision.calibration import (fit_calibration, match_references, reprojection_errors,
-                                      write_calibration)
+from fmtej_vision.calibration import match_references, reprojection_errors, write_calibration
 from fmtej_vision.detection import DetectorConfig, find_blobs
 from fmtej_vision.errors import VisionError
 
