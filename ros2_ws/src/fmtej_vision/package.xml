@@ -12,8 +12,8 @@
   <license>Apache-2.0</license>
 
   <exec_depend>fmtej_controller</exec_depend>
-  <!-- fmtej-bench-vision and fmtej-calibrate --render draw frames with fmtej_sim's camera;
-       the node itself does not import it. -->
+  <!-- The benchmark and the calibration CLI's render mode draw frames with fmtej_sim's
+       camera; the node itself does not import it. -->
   <exec_depend>fmtej_sim</exec_depend>
 
   <exec_depend>rclpy</exec_depend>
