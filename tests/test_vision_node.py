@@ -169,3 +169,44 @@ def test_threshold_parameters_are_validated_live(graph):
     result = node.set_parameters([Parameter('length_tolerance_m', value=0.02)])[0]
     assert result.successful
     assert node._pipeline.geometry.length_tolerance_m == 0.02
+
+
+def test_camera_info_supplies_the_lens_model_for_undistortion():
+    from sensor_msgs.msg import CameraInfo
+    from fmtej_vision.bench_vision import simulated_setup
+
+    camera, pipeline = simulated_setup('rig_distorted', 5)
+    homography = [float(v) for v in pipeline.calibration.homography.ravel()]
+    context = Context()
+    rclpy.init(context=context)
+    node = VisionNode(context=context, parameter_overrides=[
+        Parameter('use_camera_info', value=True), Parameter('homography', value=homography)])
+    peer = rclpy.create_node('fmtej_test_camera_info', context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    executor.add_node(peer)
+    joints = []
+    peer.create_subscription(JointState, 'vision/joint_states', joints.append,
+                             qos_profile_sensor_data)
+    images = peer.create_publisher(Image, 'camera/image_raw', qos_profile_sensor_data)
+    infos = peer.create_publisher(CameraInfo, 'camera/camera_info', qos_profile_sensor_data)
+    g = dict(executor=executor, images=images)
+    try:
+        assert spin_until(g, lambda: node.count_publishers('camera/camera_info') == 1 and
+                          node.count_publishers('camera/image_raw') == 1 and
+                          peer.count_publishers('vision/joint_states') == 1, timeout=10.0)
+        info = CameraInfo(width=640, height=480, distortion_model='plumb_bob',
+                          k=[float(v) for v in camera.K.ravel()],
+                          d=[float(v) for v in camera.D])
+        infos.publish(info)
+        assert spin_until(g, lambda: node._pipeline.calibration.undistorts)
+        for k, q in enumerate(((0.3, 1.1), (-2.4, -0.7), (1.9, 2.3))):
+            send(g, image_fields(camera.render(q)), 10.0 + k)
+            assert spin_until(g, lambda: len(joints) == k + 1)
+            assert joints[-1].position[1] == pytest.approx(q[1], abs=math.radians(0.05))
+            assert joints[-1].position[0] == pytest.approx(q[0], abs=math.radians(0.05))
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        peer.destroy_node()
+        rclpy.try_shutdown(context=context)
