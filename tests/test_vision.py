@@ -4,6 +4,7 @@ import array
 import math
 from pathlib import Path
 
+from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
 import yaml
@@ -264,3 +265,38 @@ def test_bad_image_messages_say_what_is_wrong(fields, words):
 def test_detector_refuses_to_run_on_a_non_colour_array():
     with pytest.raises(FrameRejected, match='bgr8'):
         MarkerDetector().detect(np.zeros((10, 10), np.uint8))
+
+
+# --- robustness ------------------------------------------------------------------------------
+
+@settings(max_examples=150, deadline=None)
+@given(encoding=st.sampled_from(['bgr8', 'rgb8', 'mono8', 'bgra8', 'yuv422', '']),
+       height=st.integers(-2, 40), width=st.integers(-2, 40), step=st.integers(-2, 200),
+       data=st.binary(max_size=3000))
+def test_any_image_fields_give_an_array_or_a_clear_error(encoding, height, width, step, data):
+    try:
+        frame = image_to_array(encoding, height, width, step, data)
+    except ImageFormatError as exc:
+        assert str(exc)
+        return
+    assert frame.shape[:2] == (height, width) and frame.dtype == np.uint8
+
+
+@settings(max_examples=60, deadline=None)
+@given(h=st.integers(1, 120), w=st.integers(1, 160), seed=st.integers(0, 2 ** 16),
+       blobs=st.integers(0, 6))
+def test_random_frames_are_measured_consistently_or_refused(h, w, seed, blobs):
+    rng = np.random.default_rng(seed)
+    frame = rng.integers(0, 256, (h, w, 3), dtype=np.uint8) // rng.integers(1, 8)
+    colours = list(MARKER_COLOURS.values())
+    for _ in range(blobs):
+        u, v = rng.integers(0, w), rng.integers(0, h)
+        frame[v:v + 6, u:u + 6] = colours[rng.integers(0, 3)]
+    pipeline = VisionPipeline(Calibration(np.diag([0.01, 0.01, 1.0])), ArmGeometry(ARM.lengths))
+    try:
+        m = pipeline.measure(frame)
+    except FrameRejected as exc:
+        assert exc.reason and str(exc)
+        return
+    # Anything accepted satisfies the geometry it was checked against.
+    assert np.all(np.abs(np.array(m.measured_lengths) - 0.4) <= 0.01)

@@ -141,6 +141,8 @@ class MarkerDetector:
                                 'publish bgr8 or rgb8)', 'encoding')
         s = c.coarse_step
         H, W = image.shape[:2]
+        if min(H, W) < 8 * s:
+            raise FrameRejected(f'a {W}x{H} frame is too small to hold the markers', 'size')
         small = (cv2.resize(image, (W // s, H // s), interpolation=cv2.INTER_NEAREST)
                  if s > 1 else image)
         hsv = cv2.cvtColor(small, cv2.COLOR_BGR2HSV)
@@ -226,6 +228,9 @@ def find_blobs(image, hue, config=None):
     det = MarkerDetector(replace(c, markers=(MarkerSpec('ref', hue),)))
     s = c.coarse_step
     H, W = image.shape[:2]
+    if image.ndim != 3 or image.shape[2] != 3 or min(H, W) < 8 * s:
+        raise VisionError(f'find_blobs needs a BGR frame of at least {8 * s} px a side, got '
+                          f'{image.shape}')
     small = (cv2.resize(image, (W // s, H // s), interpolation=cv2.INTER_NEAREST)
              if s > 1 else image)
     hsv = cv2.cvtColor(small, cv2.COLOR_BGR2HSV)
