@@ -144,3 +144,19 @@ def test_distortion_matches_opencv_projection():
     ideal = cam.project(xy, distort=False)
     centre = np.array([cam.params.cx, cam.params.cy])
     assert np.linalg.norm(cam.marker_pixels(q)[2] - centre) < np.linalg.norm(ideal[2] - centre)
+
+
+@pytest.mark.parametrize('preset, changes', [
+    ('rig', {}), ('rig_distorted', {}),
+    ('rig', dict(gain_jitter=0.08, lighting_gradient=0.2, occlusions=((500, 20, 560, 90),))),
+    ('rig_distorted', dict(lighting_gradient=-0.3, blur_sigma_px=1.5))])
+def test_processing_only_the_arm_region_gives_the_whole_frame_result(preset, changes):
+    fast = Camera(camera_params(preset, **changes), ARM)
+    whole = Camera(camera_params(preset, **changes), ARM)
+    whole.roi = False
+    rng = np.random.default_rng(3)
+    for _ in range(10):
+        q, qd = rng.uniform(-3.0, 3.0, 2), rng.uniform(-4.0, 4.0, 2)
+        np.testing.assert_array_equal(fast.render(q, qd), whole.render(q, qd))
+    np.testing.assert_array_equal(fast.render_points([[0.3, 0.2], [-0.5, 0.1]]),
+                                  whole.render_points([[0.3, 0.2], [-0.5, 0.1]]))

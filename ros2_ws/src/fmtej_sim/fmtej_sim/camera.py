@@ -239,11 +239,17 @@ class Camera:
             self._map = cv2.convertMaps(ideal[..., 0].astype(np.float32),
                                         ideal[..., 1].astype(np.float32), cv2.CV_16SC2)
         self._background = np.full(canvas + (3,), BACKGROUND_GREY, np.uint8)
+        # The frame's plain background (no arm), and lit by the gain ramp.
+        self._plain = np.full((p.height, p.width, 3), BACKGROUND_GREY, np.uint8)
         self._gain_map = None
         if p.lighting_gradient != 0.0:
             ramp = 1.0 + p.lighting_gradient * (np.arange(p.width) / (p.width - 1) - 0.5)
             self._gain_map = np.repeat(np.tile(ramp.astype(np.float32), (p.height, 1))[
                 ..., None], 3, axis=2)
+            self._plain_lit = cv2.multiply(self._plain, self._gain_map, dtype=cv2.CV_8U)
+        # Process only the part of the frame the arm can change (False: the whole frame, the
+        # reference the tests compare with).
+        self.roi = True
         self._noise = None
         if p.noise_sigma > 0:
             # A bank of two frames' worth of noise, read at a random offset per frame: fresh
@@ -320,22 +326,58 @@ class Camera:
             radius = self.params.marker_radius_m * self._scale_px_per_m(mid[m])
             self._stamp_disc(img, ideal[:, m], radius, colours[m])
 
-    def _finish(self, img):
+    def _dirty_box(self, xy, extra_px):
+        """(u0, v0, u1, v1): the output pixels that can differ from the plain background for
+        markers over the work-plane points xy (N, 2), plus extra_px around them. Outside it
+        the frame is background (uniform, or the gain's linear ramp, which the defocus blur
+        leaves as it is), so distortion, gain and blur are computed inside it only."""
         p = self.params
+        if not self.roi:
+            return 0, 0, p.width, p.height
+        px = self.project(xy)
+        margin = extra_px + 4 + math.ceil(4.0 * p.blur_sigma_px)
         if self._distorted:
-            img = cv2.remap(img, self._map[0], self._map[1], cv2.INTER_LINEAR,
-                            borderMode=cv2.BORDER_REPLICATE)
-        for u0, v0, u1, v1 in self._occlusion_boxes:
-            cv2.rectangle(img, (u0, v0), (u1, v1), (35, 35, 35), -1)
+            margin += 12            # a straight link bows under the lens
+        lo = np.floor(px.min(axis=0) - margin).astype(int)
+        hi = np.ceil(px.max(axis=0) + margin).astype(int) + 1
+        boxes = [(lo[0], lo[1], hi[0], hi[1])]
+        k = 2 + math.ceil(4.0 * p.blur_sigma_px)
+        boxes += [(u0 - k, v0 - k, u1 + k + 1, v1 + k + 1)
+                  for u0, v0, u1, v1 in self._occlusion_boxes]
+        u0, v0 = max(min(b[0] for b in boxes), 0), max(min(b[1] for b in boxes), 0)
+        u1 = min(max(b[2] for b in boxes), p.width)
+        v1 = min(max(b[3] for b in boxes), p.height)
+        return u0, v0, max(u1, u0), max(v1, v0)
+
+    def _finish(self, canvas, box):
+        p = self.params
+        u0, v0, u1, v1 = box
+        if self._distorted:
+            img = self._plain.copy()
+            if u1 > u0 and v1 > v0:
+                img[v0:v1, u0:u1] = cv2.remap(canvas, self._map[0][v0:v1, u0:u1],
+                                              self._map[1][v0:v1, u0:u1], cv2.INTER_LINEAR,
+                                              borderMode=cv2.BORDER_REPLICATE)
+        else:
+            img = canvas
+        for r in self._occlusion_boxes:
+            cv2.rectangle(img, r[:2], r[2:], (35, 35, 35), -1)
+        if self._gain_map is not None:
+            out = self._plain_lit.copy()
+            out[v0:v1, u0:u1] = cv2.multiply(img[v0:v1, u0:u1], self._gain_map[v0:v1, u0:u1],
+                                             dtype=cv2.CV_8U)
+            img = out
         gain = p.lighting_gain
         if p.gain_jitter > 0:
             gain *= max(0.05, 1.0 + p.gain_jitter * self._rng.standard_normal())
-        if self._gain_map is not None:
-            img = cv2.multiply(img, self._gain_map * gain, dtype=cv2.CV_8U)
-        elif gain != 1.0:
+        if gain != 1.0:
             img = cv2.convertScaleAbs(img, alpha=gain)
-        if p.blur_sigma_px > 0:
-            img = cv2.GaussianBlur(img, (0, 0), p.blur_sigma_px)
+        if p.blur_sigma_px > 0 and u1 > u0 and v1 > v0:
+            k = math.ceil(4.0 * p.blur_sigma_px)
+            a0, b0 = max(u0 - k, 0), max(v0 - k, 0)
+            a1, b1 = min(u1 + k, p.width), min(v1 + k, p.height)
+            blurred = cv2.GaussianBlur(img[b0:b1, a0:a1], (0, 0), p.blur_sigma_px)
+            img[v0:v1, u0:u1] = blurred[v0 - b0:v1 - b0, u0 - a0:u1 - a0]
         if self._noise is not None:
             size = img.size
             # The same offset for both halves: they are the two signs of one noise sample.
@@ -382,7 +424,8 @@ class Camera:
                 cv2.line(img, tuple(pts[a]), tuple(pts[b]), (LINK_GREY,) * 3, width,
                          cv2.LINE_AA, shift)
         self._draw_markers(img, xy, [MARKER_COLOURS[n] for n in MARKER_NAMES])
-        return self._finish(img)
+        extra = max(width, 2.0 * self.params.marker_radius_m * self._scale_px_per_m((0, 0)))
+        return self._finish(img, self._dirty_box(xy.reshape(-1, 2), extra))
 
     def render_points(self, points_xy, colour=MARKER_COLOURS['tip']):
         """A frame of reference markers (a calibration target) at work-plane points (N, 2) m,
@@ -390,7 +433,8 @@ class Camera:
         pts = np.asarray(points_xy, dtype=float).reshape(1, -1, 2)
         img = self._background.copy()
         self._draw_markers(img, pts, [colour] * pts.shape[1])
-        return self._finish(img)
+        extra = 2.0 * self.params.marker_radius_m * self._scale_px_per_m((0, 0))
+        return self._finish(img, self._dirty_box(pts.reshape(-1, 2), extra))
 
 
 def image_fields(frame):
