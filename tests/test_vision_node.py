@@ -195,9 +195,7 @@ def test_camera_info_supplies_the_lens_model_for_undistortion():
         assert spin_until(g, lambda: node.count_publishers('camera/camera_info') == 1 and
                           node.count_publishers('camera/image_raw') == 1 and
                           peer.count_publishers('vision/joint_states') == 1, timeout=10.0)
-        info = CameraInfo(width=640, height=480, distortion_model='plumb_bob',
-                          k=[float(v) for v in camera.K.ravel()],
-                          d=[float(v) for v in camera.D])
+        info = CameraInfo(**camera.camera_info_fields())
         infos.publish(info)
         assert spin_until(g, lambda: node._pipeline.calibration.undistorts)
         for k, q in enumerate(((0.3, 1.1), (-2.4, -0.7), (1.9, 2.3))):

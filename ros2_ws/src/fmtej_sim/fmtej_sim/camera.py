@@ -264,7 +264,18 @@ class Camera:
 
     @property
     def period_s(self):
+        """Time between frames (s), 1 / fps."""
         return 1.0 / self.params.fps
+
+    def camera_info_fields(self):
+        """The fields of a sensor_msgs/CameraInfo for this camera (plumb_bob model):
+        dict(width, height, distortion_model, d, k, r, p)."""
+        K = self.K
+        P = np.column_stack([K, np.zeros(3)])
+        return dict(width=self.params.width, height=self.params.height,
+                    distortion_model='plumb_bob', d=[float(v) for v in self.D],
+                    k=[float(v) for v in K.ravel()], r=[float(v) for v in np.eye(3).ravel()],
+                    p=[float(v) for v in P.ravel()])
 
     def plane_to_ideal_homography(self):
         """H (3, 3) mapping work-plane (x, y, 1) in m to ideal (undistorted) pixels."""
