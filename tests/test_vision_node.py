@@ -208,3 +208,32 @@ def test_camera_info_supplies_the_lens_model_for_undistortion():
         node.destroy_node()
         peer.destroy_node()
         rclpy.try_shutdown(context=context)
+
+
+def test_package_config_and_a_written_calibration_load_as_parameter_files(tmp_path):
+    from pathlib import Path
+
+    from fmtej_vision.calibrate import main as calibrate_main
+
+    config = (Path(__file__).resolve().parents[1] / 'ros2_ws/src/fmtej_vision/config/'
+              'fmtej_vision.yaml')
+    calibration = tmp_path / 'calibration.yaml'
+    assert calibrate_main(['--render', '--camera-preset', 'rig_distorted', '-o',
+                           str(calibration)]) == 0
+    context = Context()
+    rclpy.init(context=context)
+    try:
+        node = VisionNode(context=context, cli_args=[
+            '--ros-args', '--params-file', str(config), '--params-file', str(calibration)])
+        try:
+            calib = node._pipeline.calibration
+            assert calib.undistorts and (calib.width, calib.height) == (640, 480)
+            assert node.get_parameter('shoulder_joint_name').value == 'shoulder_vision'
+            camera = Camera(camera_params('rig_distorted'), ARM)
+            q = (0.8, -2.1)
+            m = node._pipeline.measure(camera.render(q))
+            assert m.q[1] == pytest.approx(q[1], abs=math.radians(0.05))
+        finally:
+            node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
