@@ -58,7 +58,7 @@ def test_accuracy_across_the_workspace_with_noise_blur_and_lighting():
         assert np.all(r['max'] <= 0.2 * DEG), (preset, np.degrees(r['max']))
         allowed = 0 if preset == 'rig' else 0.05 * r['frames']   # a tilted view clips the rim
         assert r['frames'] - r['accepted'] <= allowed, r['refused']
-        assert set(r['refused']) <= {'border'}
+        assert set(r['refused']) <= {'border', 'occluded'}
 
 
 def test_identity_is_never_confused_when_the_tip_folds_onto_the_base(setup):
@@ -73,7 +73,8 @@ def test_identity_is_never_confused_when_the_tip_folds_onto_the_base(setup):
                 try:
                     m = pipeline.measure(camera.render(q, (0.5, -0.5)))
                 except FrameRejected as exc:
-                    assert exc.reason in ('overlap', 'geometry', 'missing', 'base', 'extra')
+                    assert exc.reason in ('overlap', 'geometry', 'missing', 'base', 'extra',
+                                          'occluded')
                     refused += 1
                     continue
                 measured += 1
@@ -107,6 +108,11 @@ def test_missing_extra_and_inconsistent_frames_are_refused_with_reasons(setup):
     with pytest.raises(FrameRejected, match='2 blobs of the elbow') as info:
         pipeline.measure(extra)
     assert info.value.reason == 'extra'
+    partly = image.copy()                                    # the right fifth of the tip
+    partly[int(tip[1]) - 8:int(tip[1]) + 9, int(tip[0] + 3.4):int(tip[0]) + 9] = 60
+    with pytest.raises(FrameRejected, match='tip marker shows') as info:
+        pipeline.measure(partly)
+    assert info.value.reason == 'occluded'
     short = VisionPipeline(pipeline.calibration, ArmGeometry((0.4, 0.35)))
     with pytest.raises(FrameRejected, match='link 2 measures .* configured 350.0 mm') as info:
         short.measure(image)

@@ -28,6 +28,8 @@ fmtej_vision:
     length_tolerance_m: 0.01
     base_tolerance_m: 0.015
     min_separation_m: 0.05
+    marker_radius_m: 0.02               # marker discs, m
+    min_area_fraction: 0.8              # less of a disc visible: partly hidden, refused
     # Output.
     velocity_cutoff_hz: 20.0
     max_gap_s: 0.2

@@ -40,9 +40,19 @@ class VisionPipeline:
     :param geometry: :class:`fmtej_vision.angles.ArmGeometry`.
     :param detector: :class:`fmtej_vision.detection.DetectorConfig` (its markers must
         include 'base', 'elbow' and 'tip').
+    :param marker_radius_m: radius of the marker discs (m).
+    :param min_area_fraction: a marker whose coverage-weighted area is below this fraction of
+        a whole disc's is refused as partly hidden (its centroid would be pulled away from
+        the hidden side); 0: no check. Whole discs measure 0.89-0.99 of pi r^2 on the
+        benchmark's frames (the chroma floor trims the rim).
     """
 
-    def __init__(self, calibration, geometry=None, detector=None):
+    def __init__(self, calibration, geometry=None, detector=None, marker_radius_m=0.02,
+                 min_area_fraction=0.8):
+        if not (marker_radius_m > 0 and 0.0 <= min_area_fraction < 1.0):
+            raise VisionError('need marker_radius_m > 0 and 0 <= min_area_fraction < 1')
+        self.marker_radius_m = float(marker_radius_m)
+        self.min_area_fraction = float(min_area_fraction)
         self.calibration = calibration
         self.geometry = geometry if geometry is not None else ArmGeometry()
         self.detector = MarkerDetector(detector if detector is not None else DetectorConfig())
@@ -68,6 +78,15 @@ class VisionPipeline:
         self.check_size(image)
         blobs = self.detector.detect(image)
         pixels = np.array([[blobs[n].u, blobs[n].v] for n in MARKER_ORDER])
+        if self.min_area_fraction > 0:
+            for name, px in zip(MARKER_ORDER, pixels):
+                radius = self.marker_radius_m / self.calibration.scale_m_per_px(px)
+                fraction = blobs[name].area_px / (np.pi * radius * radius)
+                if fraction < self.min_area_fraction:
+                    raise FrameRejected(f'the {name} marker shows {fraction:.0%} of a disc '
+                                        f'(< min_area_fraction {self.min_area_fraction:.0%}): '
+                                        'partly hidden, its centroid would be biased',
+                                        'occluded')
         points = self.calibration.pixel_to_plane(pixels)
         angles = arm_angles(points, self.geometry)
         return Measurement(angles.q, angles.theta, pixels, points, angles.measured_lengths)

@@ -102,6 +102,12 @@ class VisionNode(Node):
         dp('coarse_step', 3, ParameterDescriptor(
             description='pixel stride of the coarse detection pass', **ro,
             integer_range=[IntegerRange(from_value=1, to_value=4, step=1)]))
+        dp('marker_radius_m', 0.02, ParameterDescriptor(
+            description='radius of the marker discs (m)', **ro,
+            floating_point_range=_range(1e-3, 0.2)))
+        dp('min_area_fraction', 0.8, ParameterDescriptor(
+            description='a marker showing less of its disc is refused as partly hidden (0: off)',
+            floating_point_range=_range(0.0, 0.99)))
         for name, default, low, high, text in DETECTOR + GEOMETRY:
             dp(name, default, ParameterDescriptor(description=text,
                                                   floating_point_range=_range(low, high)))
@@ -178,7 +184,8 @@ class VisionNode(Node):
                                base_xy=tuple(value('base_xy_m')),
                                **{name: float(value(name)) for name, *_ in GEOMETRY})
         return VisionPipeline(calibration_from_parameters(self._calib_params), geometry,
-                              detector)
+                              detector, marker_radius_m=float(value('marker_radius_m')),
+                              min_area_fraction=float(value('min_area_fraction')))
 
     def _validate(self, params):
         changes = {p.name: p.value for p in params}
@@ -189,7 +196,7 @@ class VisionNode(Node):
         return SetParametersResult(successful=True)
 
     def _apply(self, params):
-        names = {name for name, *_ in DETECTOR + GEOMETRY}
+        names = {name for name, *_ in DETECTOR + GEOMETRY} | {'min_area_fraction'}
         if any(p.name in names for p in params):
             self._pipeline = self._build_pipeline({})
 
