@@ -102,11 +102,14 @@ class Calibration:
         px, _ = cv2.projectPoints(norm, np.zeros(3), np.zeros(3), K, self.distortion)
         return px.reshape(-1, 2)
 
-    def scale_m_per_px(self, pixel):
-        """Work-plane metres per pixel near a pixel (mean of the two axes)."""
-        p = np.asarray(pixel, float).reshape(1, 2)
+    def scale_m_per_px(self, pixels):
+        """Work-plane metres per pixel (N,) near each of the pixels (N, 2) (mean of the two
+        image axes)."""
+        p = np.asarray(pixels, float).reshape(-1, 2)
         pts = self.pixel_to_plane(np.vstack([p, p + [1.0, 0.0], p + [0.0, 1.0]]))
-        return 0.5 * (np.linalg.norm(pts[1] - pts[0]) + np.linalg.norm(pts[2] - pts[0]))
+        n = len(p)
+        return 0.5 * (np.linalg.norm(pts[n:2 * n] - pts[:n], axis=1) +
+                      np.linalg.norm(pts[2 * n:] - pts[:n], axis=1))
 
 
 def reprojection_errors(calibration, pixels, points_xy):

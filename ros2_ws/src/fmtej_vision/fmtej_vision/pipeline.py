@@ -78,16 +78,21 @@ class VisionPipeline:
         self.check_size(image)
         blobs = self.detector.detect(image)
         pixels = np.array([[blobs[n].u, blobs[n].v] for n in MARKER_ORDER])
+        # The markers and a pixel step along u and v from each: positions and local scale.
+        probe = self.calibration.pixel_to_plane(np.vstack([pixels, pixels + [1.0, 0.0],
+                                                           pixels + [0.0, 1.0]]))
+        points = probe[:3]
         if self.min_area_fraction > 0:
-            for name, px in zip(MARKER_ORDER, pixels):
-                radius = self.marker_radius_m / self.calibration.scale_m_per_px(px)
+            m_per_px = 0.5 * (np.linalg.norm(probe[3:6] - points, axis=1) +
+                              np.linalg.norm(probe[6:] - points, axis=1))
+            for name, scale in zip(MARKER_ORDER, m_per_px):
+                radius = self.marker_radius_m / scale
                 fraction = blobs[name].area_px / (np.pi * radius * radius)
                 if fraction < self.min_area_fraction:
                     raise FrameRejected(f'the {name} marker shows {fraction:.0%} of a disc '
                                         f'(< min_area_fraction {self.min_area_fraction:.0%}): '
                                         'partly hidden, its centroid would be biased',
                                         'occluded')
-        points = self.calibration.pixel_to_plane(pixels)
         angles = arm_angles(points, self.geometry)
         return Measurement(angles.q, angles.theta, pixels, points, angles.measured_lengths)
 
