@@ -242,8 +242,11 @@ class VisionNode(Node):
         except VisionError as exc:              # the image fields themselves
             self._reject('format', str(exc))
             return
+        now = self.get_clock().now().nanoseconds * 1e-9
         t = Time.from_msg(msg.header.stamp).nanoseconds * 1e-9
-        rates = [est.update(t, angle) for est, angle in zip(self._rates, result.q)]
+        # A camera that does not stamp its frames: differentiate over the arrival times.
+        t_rate = t if t > 0.0 else now
+        rates = [est.update(t_rate, angle) for est, angle in zip(self._rates, result.q)]
         js = JointState(name=list(self._names), position=[float(v) for v in result.q],
                         velocity=[float(r) if r is not None else 0.0 for r in rates])
         js.header.stamp = msg.header.stamp
@@ -263,8 +266,8 @@ class VisionNode(Node):
         self._window[1] += 1
         self._publish_debug(msg, frame, result, '')
         self._processing.append(time.perf_counter() - start)
-        now = self.get_clock().now().nanoseconds * 1e-9
-        self._age.append(now - t)
+        if t > 0.0:
+            self._age.append(now - t)
 
     def _publish_debug(self, msg, frame, result, message):
         if frame is None or not self.get_parameter('publish_debug_image').value:
