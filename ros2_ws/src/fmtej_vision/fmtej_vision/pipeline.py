@@ -24,6 +24,7 @@ class Measurement:
     :param pixels: marker centroids (3, 2) [u, v] px, rows base, elbow, tip.
     :param points: the same in the work plane (3, 2) [x, y] m.
     :param measured_lengths: link lengths seen (2,) m.
+    :param area_fractions: each marker's coverage-weighted area over its whole disc's (3,).
     """
 
     q: tuple
@@ -31,6 +32,7 @@ class Measurement:
     pixels: np.ndarray
     points: np.ndarray
     measured_lengths: tuple
+    area_fractions: tuple = ()
 
 
 class VisionPipeline:
@@ -82,19 +84,19 @@ class VisionPipeline:
         probe = self.calibration.pixel_to_plane(np.vstack([pixels, pixels + [1.0, 0.0],
                                                            pixels + [0.0, 1.0]]))
         points = probe[:3]
-        if self.min_area_fraction > 0:
-            m_per_px = 0.5 * (np.linalg.norm(probe[3:6] - points, axis=1) +
-                              np.linalg.norm(probe[6:] - points, axis=1))
-            for name, scale in zip(MARKER_ORDER, m_per_px):
-                radius = self.marker_radius_m / scale
-                fraction = blobs[name].area_px / (np.pi * radius * radius)
-                if fraction < self.min_area_fraction:
-                    raise FrameRejected(f'the {name} marker shows {fraction:.0%} of a disc '
-                                        f'(< min_area_fraction {self.min_area_fraction:.0%}): '
-                                        'partly hidden, its centroid would be biased',
-                                        'occluded')
+        m_per_px = 0.5 * (np.linalg.norm(probe[3:6] - points, axis=1) +
+                          np.linalg.norm(probe[6:] - points, axis=1))
+        fractions = tuple(float(blobs[name].area_px * scale * scale /
+                                (np.pi * self.marker_radius_m ** 2))
+                          for name, scale in zip(MARKER_ORDER, m_per_px))
+        for name, fraction in zip(MARKER_ORDER, fractions):
+            if fraction < self.min_area_fraction:
+                raise FrameRejected(f'the {name} marker shows {fraction:.0%} of a disc '
+                                    f'(< min_area_fraction {self.min_area_fraction:.0%}): '
+                                    'partly hidden, its centroid would be biased', 'occluded')
         angles = arm_angles(points, self.geometry)
-        return Measurement(angles.q, angles.theta, pixels, points, angles.measured_lengths)
+        return Measurement(angles.q, angles.theta, pixels, points, angles.measured_lengths,
+                           fractions)
 
 
 def annotate(image, measurement=None, message=''):
