@@ -146,7 +146,11 @@ def fit_calibration(pixels, points_xy, camera_matrix=None, distortion=None, widt
         raise CalibrationError('no homography fits these points: check that no three of the '
                                'reference points are collinear')
     calib = Calibration(H, camera_matrix, distortion, width, height)
-    rms = float(np.sqrt(np.mean(reprojection_errors(calib, px, pts) ** 2)))
+    with np.errstate(divide='ignore', invalid='ignore'):
+        rms = float(np.sqrt(np.mean(reprojection_errors(calib, px, pts) ** 2)))
+    if not math.isfinite(rms):
+        raise CalibrationError('the fitted homography sends a reference point to infinity: '
+                               'the pixels and points do not belong together')
     return Calibration(H, camera_matrix, distortion, width, height, rms)
 
 
