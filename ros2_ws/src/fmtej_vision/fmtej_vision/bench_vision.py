@@ -56,28 +56,32 @@ def run_benchmark(frames=2000, preset='rig', seed=0, elbow_limit=3.0, max_rate=3
                                                         else conditions))
     rng = np.random.default_rng(seed + 1)
     errors, refused, spent, rendering, fractions = [], {}, 0.0, 0.0, []
+    cpu = 0.0
     for _ in range(frames):
         q = np.array([rng.uniform(-math.pi, math.pi), rng.uniform(-elbow_limit, elbow_limit)])
         qd = rng.uniform(-max_rate, max_rate, 2)
         t0 = time.perf_counter()
         image = camera.render(q, qd)
         t1 = time.perf_counter()
+        c1 = time.process_time()
         try:
             m = pipeline.measure(image)
         except FrameRejected as exc:
             refused[exc.reason] = refused.get(exc.reason, 0) + 1
-            spent += time.perf_counter() - t1
-            rendering += t1 - t0
-            continue
+            m = None
         spent += time.perf_counter() - t1
+        cpu += time.process_time() - c1
         rendering += t1 - t0
+        if m is None:
+            continue
         errors.append([wrap_angle(m.q[0] - q[0]), wrap_angle(m.q[1] - q[1])])
         fractions.extend(m.area_fractions)
     e = np.array(errors).reshape(-1, 2)
     return dict(frames=frames, accepted=len(e), refused=refused,
                 rms=np.sqrt(np.mean(e ** 2, axis=0)) if len(e) else np.full(2, np.nan),
                 max=np.max(np.abs(e), axis=0) if len(e) else np.full(2, np.nan),
-                seconds_per_frame=spent / frames, render_seconds_per_frame=rendering / frames,
+                seconds_per_frame=spent / frames, cpu_seconds_per_frame=cpu / frames,
+                render_seconds_per_frame=rendering / frames,
                 width=camera.params.width, height=camera.params.height,
                 area_fractions=np.array(fractions),
                 min_area_fraction=pipeline.min_area_fraction)
@@ -110,8 +114,10 @@ def main(argv=None):
     if len(f):
         print(f'marker area / disc area: min {f.min():.3f}, median {np.median(f):.3f}, max '
               f'{f.max():.3f} (min_area_fraction {r["min_area_fraction"]:.2f})')
-    print(f'detection + angles: {1e3 * r["seconds_per_frame"]:.3f} ms/frame = '
-          f'{1.0 / r["seconds_per_frame"]:.0f} frames/s (rendering '
+    print(f'detection + angles: {1e3 * r["seconds_per_frame"]:.3f} ms/frame wall = '
+          f'{1.0 / r["seconds_per_frame"]:.0f} frames/s; CPU time '
+          f'{1e3 * r["cpu_seconds_per_frame"]:.3f} ms/frame = '
+          f'{1.0 / r["cpu_seconds_per_frame"]:.0f} frames/s (rendering '
           f'{1e3 * r["render_seconds_per_frame"]:.2f} ms/frame, not counted)')
     return 0
 
