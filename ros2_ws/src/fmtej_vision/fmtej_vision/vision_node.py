@@ -156,6 +156,7 @@ class VisionNode(Node):
         if gp('use_camera_info').value:
             self.create_subscription(CameraInfo, 'camera/camera_info', self._on_camera_info,
                                      qos_profile_sensor_data)
+        self._camera_info_problem = ''
         self._frames = 0
         self._accepted = 0
         self._rejected = {}
@@ -202,20 +203,22 @@ class VisionNode(Node):
 
     def _on_camera_info(self, msg):
         if len(msg.k) != 9 or msg.k[0] <= 0:
-            self._reject('camera_info', 'camera_info has no camera matrix K: calibrate the '
-                         'camera or set use_camera_info false')
+            self._camera_info_problem = ('camera_info has no camera matrix K: calibrate the '
+                                         'camera or set use_camera_info false')
+            self.get_logger().warn(self._camera_info_problem, throttle_duration_sec=5.0)
             return
-        params = dict(self._calib_params, camera_matrix=list(msg.k),
-                      distortion=list(msg.d) if len(msg.d) else [0.0] * 5)
+        params = dict(self._calib_params, camera_matrix=[float(v) for v in msg.k],
+                      distortion=[float(v) for v in msg.d] if len(msg.d) else [0.0] * 5)
         if params != self._calib_params:
             try:
-                calib = calibration_from_parameters(params)
+                calibration_from_parameters(params)
             except VisionError as exc:
-                self._reject('camera_info', f'camera_info not usable: {exc}')
+                self._camera_info_problem = f'camera_info not usable: {exc}'
+                self.get_logger().warn(self._camera_info_problem, throttle_duration_sec=5.0)
                 return
             self._calib_params = params
-            self._pipeline = VisionPipeline(calib, self._pipeline.geometry,
-                                            self._pipeline.detector.config)
+            self._camera_info_problem = ''
+            self._pipeline = self._build_pipeline({})
 
     # --- frames ----------------------------------------------------------------------------
 
@@ -303,6 +306,9 @@ class VisionNode(Node):
                            if self._age else '')]
         values += [KeyValue(key=f'rejected_{k}', value=str(v))
                    for k, v in sorted(self._rejected.items())]
+        if self._camera_info_problem:
+            values.append(KeyValue(key='camera_info', value=self._camera_info_problem))
+            level = max(level, DiagnosticStatus.WARN)
         status = DiagnosticStatus(level=level, name='fmtej_vision', hardware_id='fmtej_camera',
                                   message=text, values=values)
         array = DiagnosticArray(status=[status])
