@@ -19,6 +19,10 @@ fmtej_plant:
     shoulder_rate_hz: 0.0       # shoulder samples on joint_states (drive cycle), Hz; 0: every step
     elbow_rate_hz: 0.0          # elbow samples on vision/joint_states, Hz (0: every step)
     elbow_latency_s: 0.0        # sample-to-publication delay of the elbow, s
+    publish_elbow: true         # false when the vision node measures the elbow from the camera
+    camera: false               # render camera/image_raw + camera_info (fmtej_sim.camera)
+    camera_preset: rig          # 640x480, 60 fps, 10 ms latency (docs/vision.md)
+    camera_overrides: '{}'      # YAML mapping of camera fields, e.g. '{fps: 30.0}'
 fmtej_recorder:
   ros__parameters:
     # bag_path is per run and has no default: -p bag_path:=<new folder>

@@ -60,20 +60,24 @@ def arm_arguments(arm):
     return as_arguments(arm_parameters(arm))
 
 
-def graph_parameters(scenario, controller, control_rate_hz, time_scale, bag):
+def graph_parameters(scenario, controller, control_rate_hz, time_scale, bag, camera=None):
     """{node name: {parameter: value}} of plant, controller and recorder for a scenario.
 
     Starts from the installed config/fmtej_sim.yaml and config/fmtej_controller.yaml (what the
     launch files load) and sets what the scenario decides: the plant preset with its overrides
     (``plant_overrides``), the initial state, the seed, the controller's model of the arm, the
-    law, the trajectory, and sim time for everyone.
+    law, the trajectory, and sim time for everyone. With ``camera`` (a dict of camera fields
+    over the ``rig`` camera preset, possibly empty) the plant renders camera frames instead of
+    publishing the elbow, and a vision node (config/fmtej_vision.yaml) measures it.
     """
     if not isinstance(scenario['trajectory'], str):
         raise ScenarioError('the controller node takes a paper trajectory by name '
                             '(case1, case2, section5)')
     params = {}
-    for package, filename in (('fmtej_sim', 'fmtej_sim.yaml'),
-                              ('fmtej_controller', 'fmtej_controller.yaml')):
+    files = [('fmtej_sim', 'fmtej_sim.yaml'), ('fmtej_controller', 'fmtej_controller.yaml')]
+    if camera is not None:
+        files.append(('fmtej_vision', 'fmtej_vision.yaml'))
+    for package, filename in files:
         for node, section in yaml.safe_load(
                 installed_config(package, filename).read_text()).items():
             params.setdefault(node, {}).update(section['ros__parameters'])
@@ -92,6 +96,17 @@ def graph_parameters(scenario, controller, control_rate_hz, time_scale, bag):
         control_rate_hz=float(control_rate_hz), torque_limit_nm=float(min(plant.torque_limit)),
         **arm_parameters(plant.arm))
     params['fmtej_recorder'].update(use_sim_time=True, bag_path=str(bag))
+    params.pop('fmtej_drive', None)         # the rig's drive node has no part here
+    if camera is not None:
+        from fmtej_sim.camera import camera_params
+        cam = camera_params('rig', **camera)           # refuses a bad field now
+        params['fmtej_plant'].update(
+            camera=True, publish_elbow=False, camera_preset='rig',
+            camera_overrides=yaml.safe_dump(dict(camera), default_flow_style=True).strip())
+        params['fmtej_vision']['use_sim_time'] = True
+        # Frames come every 1/fps; one refused frame must not read as a lost sensor.
+        params['fmtej_controller']['stale_timeout_s'] = max(
+            params['fmtej_controller']['stale_timeout_s'], 3.0 / cam.fps + cam.latency_s)
     return params
 
 
@@ -124,13 +139,15 @@ def stop_process(proc, sig=signal.SIGINT, timeout=15.0):
     return proc.stdout.read() if proc.stdout is not None else ''
 
 
-def run_graph(scenario, controller, out, control_rate_hz=500.0, time_scale=0.5, log=print):
+def run_graph(scenario, controller, out, control_rate_hz=500.0, time_scale=0.5, log=print,
+              camera=None):
     """Start plant, controller and recorder; stop at the duration; return the bag path.
 
     The plant holds at t = 0 until the controller and the recorder have matched its
     joint_states, and ends itself at the scenario's duration (``stop_after_s``); then the
     recorder is stopped first (it drains what was delivered and closes the bag) and the
     controller after it. Nothing here spins a ROS node, so the graph keeps the CPU.
+    ``camera``: see :func:`graph_parameters`; the vision node then runs as well.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -138,20 +155,23 @@ def run_graph(scenario, controller, out, control_rate_hz=500.0, time_scale=0.5, 
     if bag.exists():
         raise ScenarioError(f'{bag} exists: choose another --out or remove it')
     duration = float(scenario['duration'])
-    params = graph_parameters(scenario, controller, control_rate_hz, time_scale, bag)
+    params = graph_parameters(scenario, controller, control_rate_hz, time_scale, bag, camera)
     params['fmtej_plant']['stop_after_s'] = duration
     args = ['--params-file', str(write_params_file(params, out / 'params.yaml'))]
-    logs = {name: open(out / f'{name}.log', 'w') for name in ('plant', 'controller', 'recorder')}
+    names = ('plant', 'controller', 'recorder') + (('vision',) if camera is not None else ())
+    logs = {name: open(out / f'{name}.log', 'w') for name in names}
     procs = {}
     wall = time.monotonic()
     try:
         procs['recorder'] = start_node('fmtej_sim', 'recorder_node', args, logs['recorder'])
         procs['controller'] = start_node('fmtej_controller', 'controller_node', args,
                                          logs['controller'])
+        if camera is not None:
+            procs['vision'] = start_node('fmtej_vision', 'vision_node', args, logs['vision'])
         procs['plant'] = start_node('fmtej_sim', 'plant_node', args, logs['plant'])
         limit = 60.0 + 5.0 * duration / time_scale
         while procs['plant'].poll() is None:
-            for name in ('recorder', 'controller'):
+            for name in set(procs) - {'plant'}:
                 if procs[name].poll() is not None:
                     raise RuntimeError(f'{name} node exited ({procs[name].returncode}); see '
                                        f'{out / (name + ".log")}')
@@ -163,7 +183,7 @@ def run_graph(scenario, controller, out, control_rate_hz=500.0, time_scale=0.5, 
             raise RuntimeError(f'plant node exited ({procs["plant"].returncode}); see '
                                f'{out / "plant.log"}')
     finally:
-        for name in ('recorder', 'controller', 'plant'):
+        for name in ('recorder', 'controller', 'vision', 'plant'):
             if name in procs:
                 stop_process(procs[name])
         for handle in logs.values():
@@ -184,6 +204,12 @@ def main(argv=None):
     parser.add_argument('--time-scale', type=float, default=0.5,
                         help='simulated seconds per wall second (default 0.5, so that two '
                              'cores keep up with plant, controller and recorder)')
+    parser.add_argument('--vision', action='store_true',
+                        help='the elbow from rendered camera frames through the vision node '
+                        '(the plant publishes camera/image_raw instead of the elbow)')
+    parser.add_argument('--camera', action='append', default=[], metavar='FIELD=VALUE',
+                        help='a camera field over the rig preset (with --vision), e.g. '
+                        'fps=30 or latency_s=0.03; repeatable')
     parser.add_argument('--out', help='output folder (must not hold a bag yet); default '
                         'results/graph/<scenario>-<controller>-<date-time>')
     args = parser.parse_args(argv)
@@ -198,9 +224,17 @@ def main(argv=None):
             scenario['duration'] = args.duration
         scenario['controllers'] = [args.controller]
         validate(scenario)
+        camera = None
+        if args.vision or args.camera:
+            camera = {}
+            for item in args.camera:
+                key, sep, text = item.partition('=')
+                if not sep:
+                    raise ScenarioError(f'--camera needs FIELD=VALUE, got {item!r}')
+                camera[key.strip()] = yaml.safe_load(text)
         bag = run_graph(scenario, args.controller, args.out, args.control_rate,
-                        args.time_scale)
-    except (ScenarioError, RuntimeError) as exc:
+                        args.time_scale, camera=camera)
+    except (ValueError, RuntimeError) as exc:     # ScenarioError, CameraConfigError, ...
         print(f'fmtej-graph: {exc}', file=sys.stderr)
         return 2
     from fmtej_sim import analyze

@@ -24,11 +24,12 @@ from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
 from rosgraph_msgs.msg import Clock as ClockMsg
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Float64MultiArray
 import yaml
 
 from fmtej_controller.node_runner import run_node
+from fmtej_sim.camera import Camera, camera_params, image_fields
 from fmtej_sim.plant import Plant
 from fmtej_sim.presets import build_plant, preset_names
 from fmtej_sim.scenario import plant_fields
@@ -36,15 +37,15 @@ from fmtej_sim.scenario import plant_fields
 JOINT_NAMES = ('shoulder', 'elbow')
 
 
-def _mapping(text):
-    """The ``plant_overrides`` YAML text as a dict, or a ValueError saying what is wrong."""
+def _mapping(text, name):
+    """An ``*_overrides`` YAML text as a dict, or a ValueError saying what is wrong."""
     try:
         value = yaml.safe_load(text) or {}
     except yaml.YAMLError as exc:
-        raise ValueError(f'plant_overrides is not valid YAML: {exc}') from None
+        raise ValueError(f'{name} is not valid YAML: {exc}') from None
     if not isinstance(value, dict) or 'preset' in value:
-        raise ValueError('plant_overrides must be a YAML mapping of plant fields (the preset '
-                         f'comes from the preset parameter), got {text!r}')
+        raise ValueError(f'{name} must be a YAML mapping of fields (the preset comes from '
+                         f'its own parameter), got {text!r}')
     return value
 
 
@@ -89,6 +90,17 @@ class PlantNode(Node):
             description='delay from an elbow sample (its stamp) to its publication (s), '
             'like a camera pipeline', **ro,
             floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1.0)]))
+        self.declare_parameter('publish_elbow', True, ParameterDescriptor(
+            description='publish the elbow on vision/joint_states (false when the vision '
+            'node measures it from camera/image_raw)', **ro))
+        self.declare_parameter('camera', False, ParameterDescriptor(
+            description='render camera/image_raw and camera/camera_info (fmtej_sim.camera)',
+            **ro))
+        self.declare_parameter('camera_preset', 'rig', ParameterDescriptor(
+            description='camera preset of fmtej_sim.camera.CAMERA_PRESETS', **ro))
+        self.declare_parameter('camera_overrides', '{}', ParameterDescriptor(
+            description='YAML mapping of CameraParams fields over the preset, e.g. '
+            "'{fps: 30.0, latency_s: 0.03}'", **ro))
         self.declare_parameter('stop_after_s', 0.0, ParameterDescriptor(
             description='end the process once the simulation reaches this time (s; 0: run '
             'until stopped); how fmtej-graph runs a scenario for its duration', **ro,
@@ -96,7 +108,8 @@ class PlantNode(Node):
         gp = self.get_parameter
         preset = gp('preset').value
         params = build_plant(plant_fields(
-            {'plant': {'preset': preset, **_mapping(gp('plant_overrides').value)}}))
+            {'plant': {'preset': preset,
+                       **_mapping(gp('plant_overrides').value, 'plant_overrides')}}))
         if params.arm.n != 2 or params.arm.active != (0,):
             raise ValueError('the plant node serves the 2-link rig: shoulder active, elbow '
                              'passive')
@@ -112,6 +125,21 @@ class PlantNode(Node):
         self._elbow_every = self._every(gp('elbow_rate_hz').value)
         self._elbow_latency = float(gp('elbow_latency_s').value)
         self._elbow_queue = deque()     # (sample time s, JointState) not yet published
+        self._publish_elbow = bool(gp('publish_elbow').value)
+        self._camera = None
+        if gp('camera').value:
+            self._camera = Camera(camera_params(
+                gp('camera_preset').value,
+                **_mapping(gp('camera_overrides').value, 'camera_overrides')), params.arm)
+            self._next_frame = 0.0
+            self._frames = deque()      # (publication time s, Image) waiting for the latency
+            # Reliable, depth 2 (see fmtej_vision.vision_node: best-effort frames of this
+            # size are lost by the fragment over DDS).
+            self._image_pub = self.create_publisher(Image, 'camera/image_raw', QoSProfile(
+                depth=2, reliability=ReliabilityPolicy.RELIABLE))
+            self._info_pub = self.create_publisher(CameraInfo, 'camera/camera_info',
+                                                   qos_profile_sensor_data)
+            self._info = CameraInfo(**self._camera.camera_info_fields())
         self._steps = 0
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self._command_sub = self.create_subscription(
@@ -153,7 +181,8 @@ class PlantNode(Node):
         if self._waiting_for <= 0:
             return True
         if (self._shoulder_pub.get_subscription_count() < self._waiting_for
-                or self._command_sub.get_publisher_count() < 1):
+                or self._command_sub.get_publisher_count() < 1
+                or (self._camera is not None and self._image_pub.get_subscription_count() < 1)):
             return False
         self.get_logger().info(f'{self._waiting_for} joint_states subscription(s) and a '
                                'command publisher matched: starting the simulation')
@@ -183,12 +212,33 @@ class PlantNode(Node):
             self._elbow_queue.append((self._plant.t, elbow))
         queue = self._elbow_queue
         while queue and queue[0][0] <= self._plant.t - self._elbow_latency + 1e-9:
-            self._elbow_pub.publish(queue.popleft()[1])
+            elbow = queue.popleft()[1]
+            if self._publish_elbow:
+                self._elbow_pub.publish(elbow)
+        if self._camera is not None:
+            self._film(stamp)
         if self._stop_after and self._plant.t >= self._stop_after - 0.5 * self._dt:
             self.get_logger().info(f'reached stop_after_s = {self._stop_after:g} s after '
                                    f'{self._commands_received} commands: stopping')
             self._timer.cancel()
             rclpy.try_shutdown(context=self.context)
+
+
+    def _film(self, stamp):
+        """A frame every camera period, of the state now (mid-exposure), stamped now and
+        published ``latency_s`` later, with its CameraInfo."""
+        t = self._plant.t
+        if t >= self._next_frame - 1e-9:
+            self._next_frame += self._camera.period_s
+            image = Image(**image_fields(self._camera.render(self._plant.q, self._plant.qd)))
+            image.header.stamp = stamp
+            image.header.frame_id = 'camera'
+            self._frames.append((t + self._camera.params.latency_s, image))
+        while self._frames and self._frames[0][0] <= t + 1e-9:
+            image = self._frames.popleft()[1]
+            self._info.header = image.header
+            self._image_pub.publish(image)
+            self._info_pub.publish(self._info)
 
 
 def main(args=None):

@@ -38,8 +38,8 @@ def generate_launch_description():
     return LaunchDescription([
         DeclareLaunchArgument('calibration', default_value='',
                               description='calibration YAML written by fmtej-calibrate'),
-        Node(package=PACKAGE, executable='vision_node', name='fmtej_vision',
+        Node(package='fmtej_vision', executable='vision_node', name='fmtej_vision',
              parameters=[params, calibration], condition=IfCondition(given)),
-        Node(package=PACKAGE, executable='vision_node', name='fmtej_vision',
+        Node(package='fmtej_vision', executable='vision_node', name='fmtej_vision',
              parameters=[params], condition=UnlessCondition(given)),
     ])

@@ -1,0 +1,128 @@
+"""The YAML parameter files and the launch files against the nodes they configure.
+
+A params file whose key the node does not declare is silently ignored by ROS, and a value of
+the wrong type is refused only when the node starts: so each section of every installed
+config/*.yaml is loaded into its node here (in-process, private context, ``--params-file``,
+exactly as ``ros2 run ... --ros-args --params-file`` does) and every key must come out
+declared, with the file's value. The launch files cannot run here (no launch wheel); their
+nodes and files are checked by reading them.
+"""
+
+import ast
+from pathlib import Path
+
+import pytest
+import yaml
+
+rclpy = pytest.importorskip('rclpy')
+
+from rclpy.context import Context  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+
+from fmtej_controller.controller_node import ControllerNode  # noqa: E402
+from fmtej_controller.drive_node import DriveNode  # noqa: E402
+from fmtej_sim.graph import arm_parameters  # noqa: E402
+from fmtej_sim.plant_node import PlantNode  # noqa: E402
+from fmtej_sim.presets import build_plant, preset_dict  # noqa: E402
+from fmtej_sim.recorder_node import RecorderNode  # noqa: E402
+from fmtej_vision.vision_node import VisionNode  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+SRC = REPO / 'ros2_ws' / 'src'
+INSTALL = REPO / 'ros2_ws' / 'install'
+
+NODES = {'fmtej_controller': ControllerNode, 'fmtej_plant': PlantNode,
+         'fmtej_recorder': RecorderNode, 'fmtej_vision': VisionNode, 'fmtej_drive': DriveNode}
+
+
+def node_sections():
+    """[(package, file, node name)] of every installed config YAML section."""
+    out = []
+    for path in sorted(INSTALL.glob('*/share/*/config/*.yaml')):
+        for node in yaml.safe_load(path.read_text()):
+            out.append((path.parts[-3], path.name, node))
+    return out
+
+
+SECTIONS = node_sections()
+
+
+def test_every_config_section_names_a_node_of_ours():
+    assert SECTIONS, 'no installed config/*.yaml'
+    unknown = [s for s in SECTIONS if s[2] not in NODES]
+    assert not unknown, f'sections for nodes that do not exist: {unknown}'
+
+
+@pytest.mark.parametrize('package, filename, node_name', SECTIONS)
+def test_params_file_loads_into_its_node_with_every_key_declared(package, filename, node_name,
+                                                                 tmp_path):
+    path = INSTALL / package / 'share' / package / 'config' / filename
+    values = yaml.safe_load(path.read_text())[node_name]['ros__parameters']
+    context = Context()
+    rclpy.init(context=context)
+    overrides = [Parameter('bag_path', value=str(tmp_path / 'bag'))] \
+        if node_name == 'fmtej_recorder' else []
+    # The controller's default 1 kHz must load; the filter check needs the file's own rate.
+    node = NODES[node_name](context=context, cli_args=['--ros-args', '--params-file', str(path)],
+                            parameter_overrides=overrides)
+    try:
+        for key, value in values.items():
+            assert node.has_parameter(key), f'{filename}: {node_name} does not declare {key!r}'
+            got = node.get_parameter(key).value
+            if isinstance(value, list):
+                assert list(got) == value, (key, got, value)
+            else:
+                assert got == value, (key, got, value)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def test_table5_params_are_the_table5_preset():
+    doc = yaml.safe_load((SRC / 'fmtej_sim' / 'config' / 'table5.yaml').read_text())
+    assert doc['fmtej_plant']['ros__parameters']['preset'] == 'table5'
+    arm = arm_parameters(build_plant(preset_dict('table5')).arm)
+    params = doc['fmtej_controller']['ros__parameters']
+    assert set(params) == set(arm)
+    for key, value in arm.items():
+        assert params[key] == pytest.approx(value, rel=1e-12), key
+
+
+def test_controller_yaml_is_the_rig_preset_and_the_paper_table4_gains():
+    params = yaml.safe_load((SRC / 'fmtej_controller' / 'config' / 'fmtej_controller.yaml')
+                            .read_text())['fmtej_controller']['ros__parameters']
+    # Table 4, fuzzy MTEJ with integrator on the rig.
+    assert (params['kp'], params['kd'], params['ki']) == (40.0, 70.0, 350.0)
+    assert params['e_max_m'] == 0.003 and params['de_max_mps'] == 0.03
+    arm = arm_parameters(build_plant(preset_dict('rig')).arm)
+    for key, value in arm.items():
+        assert params[key] == pytest.approx(value, rel=1e-12), key
+
+
+def launch_nodes(path):
+    """[(package, executable)] of every ``Node(package=..., executable=...)`` in a file."""
+    found = []
+    for call in ast.walk(ast.parse(path.read_text())):
+        if isinstance(call, ast.Call) and getattr(call.func, 'id', None) == 'Node':
+            kw = {k.arg: k.value for k in call.keywords}
+            assert all(isinstance(kw.get(k), ast.Constant) for k in ('package', 'executable')), (
+                f'{path.name}: Node() needs literal package and executable')
+            found.append((kw['package'].value, kw['executable'].value))
+    return found
+
+
+LAUNCH_FILES = sorted(SRC.glob('*/launch/*.launch.py'))
+
+
+@pytest.mark.parametrize('path', LAUNCH_FILES, ids=[p.name for p in LAUNCH_FILES])
+def test_launch_file_starts_installed_nodes_with_installed_yaml(path):
+    nodes = launch_nodes(path)
+    assert nodes, f'{path.name} starts no node'
+    for package, executable in nodes:
+        assert (INSTALL / package / 'lib' / package / executable).is_file(), (package, executable)
+    text = path.read_text()
+    for const in ast.walk(ast.parse(text)):
+        if isinstance(const, ast.Constant) and isinstance(const.value, str) \
+                and const.value.endswith('.yaml'):
+            name = const.value.rsplit('/', 1)[-1]
+            assert list(INSTALL.glob(f'*/share/*/config/{name}')), f'{path.name}: {name}?'
