@@ -32,7 +32,7 @@ def generate_launch_description():
         raise RuntimeError(
             'launching needs the ROS 2 launch and launch_ros packages (ros-jazzy-launch-ros on '
             'Ubuntu); they have no PyPI wheels, so use a ROS 2 Jazzy install or the Docker image')
-    params = PathJoinSubstitution([FindPackageShare(PACKAGE), 'config', PACKAGE + '.yaml'])
+    params = PathJoinSubstitution([FindPackageShare(PACKAGE), 'config', 'fmtej_vision.yaml'])
     calibration = LaunchConfiguration('calibration')
     given = PythonExpression(["'", calibration, "' != ''"])
     return LaunchDescription([
