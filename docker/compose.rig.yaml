@@ -1,5 +1,6 @@
-# The rig: camera, vision, Faulhaber drive, controller and recorder on ROS 2 Jazzy, from the
-# image of docker/Dockerfile, with the rig launch file fmtej_controller rig.launch.py.
+# The rig: vision, Faulhaber drive, controller and recorder on ROS 2 Jazzy, from the image of
+# docker/Dockerfile, with the rig launch file fmtej_controller rig.launch.py. The camera
+# driver is not in the image yet (issue #7): the video device is passed through for it.
 # The drive comes up configured but NOT active (motor disabled); activate it by hand when the
 # arm is clear (README: On the rig). From the repository root:
 #
@@ -22,4 +23,4 @@ services:
       - ../results:/results
     command: >-
       ros2 launch fmtej_controller rig.launch.py serial_port:=/dev/fmtej_drive
-      video_device:=/dev/fmtej_camera bag_path:=/results/rig_bag
+      bag_path:=/results/rig_bag

@@ -2,9 +2,12 @@
 # Re-runs every fmtej-experiment study quoted in docs/control-laws.md and docs/plant.md and
 # prints its per-controller lines (steady-state error, RMS, overshoot, min |Ja~|).
 #
-#   bash scripts/studies.sh [ambiguities|readings|integration|damping|all]   (default: all)
+#   bash scripts/studies.sh [ambiguities|readings|integration|damping|camera|all]   (default: all)
 #
-# Bootstraps like scripts/main.sh; results go to results/studies/<name>/.
+# Bootstraps like scripts/main.sh; results go to results/studies/<name>/. `camera` (docs/
+# vision.md) runs the ROS graph through the camera and the vision node (fmtej-graph --vision)
+# on case 1, at 30 and 120 fps with 0 and 30 ms latency, and against the true elbow; about
+# 4 minutes.
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd -P)
 cd "$root"
@@ -49,6 +52,22 @@ exec bash scripts/isolate.sh bash -c '
       set -- $s
       run substeps_$1_$2 $t5 --controller mtej --controller fmtej --controller mtej_i250 \
         --set plant.substeps=$1 --set plant.event_splits=$2
+    done
+  fi
+  if [ "$which" = all ] || [ "$which" = camera ]; then
+    graph() {  # graph NAME ARG...: one fmtej-graph run of case 1 (rig), its metrics line
+      local name=$1; shift
+      rm -rf "results/studies/$name"
+      echo "== fmtej-graph --scenario case1 $*"
+      fmtej_run fmtej_sim fmtej-graph --scenario case1 --out "results/studies/$name" "$@" \
+        | grep -E "ss error"
+    }
+    graph camera_truth
+    for fps in 30 120; do
+      for lat in 0.0 0.03; do
+        graph camera_${fps}fps_${lat}s --vision --camera fps=$fps --camera latency_s=$lat \
+          --camera exposure_s=0.002
+      done
     done
   fi
   if [ "$which" = all ] || [ "$which" = damping ]; then

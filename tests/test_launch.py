@@ -103,7 +103,8 @@ def launch_nodes(path):
     """[(package, executable)] of every ``Node(package=..., executable=...)`` in a file."""
     found = []
     for call in ast.walk(ast.parse(path.read_text())):
-        if isinstance(call, ast.Call) and getattr(call.func, 'id', None) == 'Node':
+        if isinstance(call, ast.Call) and getattr(call.func, 'id', None) in ('Node',
+                                                                         'LifecycleNode'):
             kw = {k.arg: k.value for k in call.keywords}
             assert all(isinstance(kw.get(k), ast.Constant) for k in ('package', 'executable')), (
                 f'{path.name}: Node() needs literal package and executable')

@@ -103,7 +103,7 @@ def graph_parameters(scenario, controller, control_rate_hz, time_scale, bag, cam
         params['fmtej_plant'].update(
             camera=True, publish_elbow=False, camera_preset='rig',
             camera_overrides=yaml.safe_dump(dict(camera), default_flow_style=True).strip())
-        params['fmtej_vision']['use_sim_time'] = True
+        params['fmtej_vision'].update(use_sim_time=True, reliable_images=True)
         # Frames come every 1/fps; one refused frame must not read as a lost sensor.
         params['fmtej_controller']['stale_timeout_s'] = max(
             params['fmtej_controller']['stale_timeout_s'], 3.0 / cam.fps + cam.latency_s)

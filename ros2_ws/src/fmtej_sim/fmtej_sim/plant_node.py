@@ -133,8 +133,9 @@ class PlantNode(Node):
                 **_mapping(gp('camera_overrides').value, 'camera_overrides')), params.arm)
             self._next_frame = 0.0
             self._frames = deque()      # (publication time s, Image) waiting for the latency
-            # Reliable, depth 2 (see fmtej_vision.vision_node: best-effort frames of this
-            # size are lost by the fragment over DDS).
+            # Reliable, depth 2: best-effort frames of this size are lost by the fragment
+            # over DDS (fmtej_vision.vision_node, reliable_images); best-effort readers
+            # still match.
             self._image_pub = self.create_publisher(Image, 'camera/image_raw', QoSProfile(
                 depth=2, reliability=ReliabilityPolicy.RELIABLE))
             self._info_pub = self.create_publisher(CameraInfo, 'camera/camera_info',

@@ -37,4 +37,5 @@ fmtej_vision:
     shoulder_joint_name: shoulder_vision   # not 'shoulder': that is the encoder's
     frame_id: fmtej_base
     publish_debug_image: false
+    reliable_images: false              # true only for a reliable camera (fmtej-graph sets it)
     diagnostics_period_s: 1.0

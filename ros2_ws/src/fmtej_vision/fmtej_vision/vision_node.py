@@ -126,6 +126,9 @@ class VisionNode(Node):
             description='frame of vision/link_poses: the work plane, the arm base frame', **ro))
         dp('publish_debug_image', False, ParameterDescriptor(
             description='publish vision/debug_image with the detections drawn'))
+        dp('reliable_images', False, ParameterDescriptor(
+            description='subscribe camera/image_raw reliably (depth 2): only a reliable camera '
+            'publisher matches then; the default best effort matches any camera driver', **ro))
         dp('diagnostics_period_s', 1.0, ParameterDescriptor(
             description='period of the /diagnostics status (s)', **ro,
             floating_point_range=_range(0.05, 60.0)))
@@ -151,11 +154,14 @@ class VisionNode(Node):
                                                 qos_profile_sensor_data)
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', reliable)
-        # Reliable, depth 2: a best-effort 640x480 frame (900 kB) is lost whenever one of its
-        # UDP fragments is (measured: 82 of 360 frames arrived in the simulated graph), and
-        # a reliable reader still takes a best-effort camera driver's frames.
-        self.create_subscription(Image, 'camera/image_raw', self._on_image,
-                                 QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE))
+        # Best effort matches every camera driver; but a best-effort 640x480 frame (900 kB)
+        # is lost whenever one of its DDS fragments is (measured in the simulated graph: 82
+        # of 360 frames arrived), so the graph, whose camera publishes reliably, asks for
+        # reliable_images.
+        self.create_subscription(
+            Image, 'camera/image_raw', self._on_image,
+            QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE)
+            if gp('reliable_images').value else qos_profile_sensor_data)
         if gp('use_camera_info').value:
             self.create_subscription(CameraInfo, 'camera/camera_info', self._on_camera_info,
                                      qos_profile_sensor_data)

@@ -1,0 +1,70 @@
+"""The rig: Faulhaber drive, vision, controller and (optionally) the recorder.
+
+On the rig's ROS 2 Jazzy install (or docker/compose.rig.yaml)::
+
+    ros2 launch fmtej_controller rig.launch.py serial_port:=/dev/ttyUSB0 \\
+        calibration:=/path/calibration.yaml bag_path:=/data/run1
+
+The camera is not started here: run a camera driver that publishes ``camera/image_raw``
+(``usb_cam`` or ``v4l2_camera`` on Jazzy). The drive node is a lifecycle node and comes up
+*unconfigured, motor disabled*: nothing moves until you configure and activate it by hand
+(``ros2 lifecycle set /fmtej_drive configure``, then ``activate``); the controller commands
+zero torque until both joints are measured. Parameters: the installed
+config/fmtej_controller.yaml (controller and drive sections: the rig's numbers) and
+fmtej_vision's config/fmtej_vision.yaml, then ``calibration`` (written by fmtej-calibrate).
+Arguments: ``serial_port``, ``baud``, ``controller``, ``trajectory``, ``calibration``,
+``bag_path`` (empty: no recorder). The imports are guarded so that this file still imports in
+the wheel environment, where launch does not exist.
+"""
+
+try:
+    from launch import LaunchDescription
+    from launch.actions import DeclareLaunchArgument, OpaqueFunction
+    from launch.substitutions import LaunchConfiguration
+    from launch_ros.actions import LifecycleNode, Node
+    from launch_ros.substitutions import FindPackageShare
+except ImportError:  # no launch / launch_ros wheels on PyPI
+    LaunchDescription = None
+
+ARGUMENTS = {'serial_port': '/dev/ttyUSB0', 'baud': '115200', 'controller': 'fmtej',
+             'trajectory': 'case2', 'calibration': '', 'bag_path': ''}
+RECORDED = ['joint_states', 'vision/joint_states', 'effort_controller/commands',
+            'fmtej/reference', 'fmtej/end_effector', 'fmtej/debug', '/diagnostics']
+
+
+def _nodes(context):
+    arg = {name: LaunchConfiguration(name).perform(context) for name in ARGUMENTS}
+    control = FindPackageShare('fmtej_controller').perform(context) + '/config/'
+    vision = FindPackageShare('fmtej_vision').perform(context) + '/config/'
+    files = [control + 'fmtej_controller.yaml', vision + 'fmtej_vision.yaml']
+    if arg['calibration']:
+        files.append(arg['calibration'])
+    nodes = [
+        LifecycleNode(package='fmtej_controller', executable='drive_node', name='fmtej_drive',
+                      namespace='', output='screen',
+                      parameters=[*files, {'port': arg['serial_port'],
+                                           'baud': int(arg['baud'])}]),
+        Node(package='fmtej_vision', executable='vision_node', output='screen',
+             parameters=files),
+        Node(package='fmtej_controller', executable='controller_node', output='screen',
+             parameters=[*files, {'controller': arg['controller'],
+                                  'trajectory': arg['trajectory'],
+                                  # the drive's cycle (100 Hz) and the camera's frames:
+                                  # a missed frame is not yet a lost sensor
+                                  'stale_timeout_s': 0.1}]),
+    ]
+    if arg['bag_path']:
+        nodes.append(Node(package='fmtej_sim', executable='recorder_node', output='screen',
+                          parameters=[{'bag_path': arg['bag_path'], 'topics': RECORDED}]))
+    return nodes
+
+
+def generate_launch_description():
+    """Declare the arguments, then start the rig's nodes (the drive left unconfigured)."""
+    if LaunchDescription is None:
+        raise RuntimeError(
+            'launching needs the ROS 2 launch and launch_ros packages (ros-jazzy-launch-ros on '
+            'Ubuntu); they have no PyPI wheels, so use a ROS 2 Jazzy install or the Docker image')
+    return LaunchDescription(
+        [DeclareLaunchArgument(name, default_value=value) for name, value in ARGUMENTS.items()]
+        + [OpaqueFunction(function=_nodes)])
