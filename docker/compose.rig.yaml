@@ -1,6 +1,5 @@
-# The rig: vision, Faulhaber drive, controller and recorder on ROS 2 Jazzy, from the image of
-# docker/Dockerfile, with the rig launch file fmtej_controller rig.launch.py. The camera
-# driver is not in the image yet (issue #7): the video device is passed through for it.
+# The rig: camera, vision, Faulhaber drive, controller and recorder on ROS 2 Jazzy, from the
+# image of docker/Dockerfile, with the rig launch file fmtej_controller rig.launch.py.
 # The drive comes up configured but NOT active (motor disabled); activate it by hand when the
 # arm is clear (README: On the rig). From the repository root:
 #
@@ -23,4 +22,4 @@ services:
       - ../results:/results
     command: >-
       ros2 launch fmtej_controller rig.launch.py serial_port:=/dev/fmtej_drive
-      bag_path:=/results/rig_bag
+      camera_source:=/dev/fmtej_camera bag_path:=/results/rig_bag

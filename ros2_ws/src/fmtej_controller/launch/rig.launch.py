@@ -1,19 +1,20 @@
-"""The rig: Faulhaber drive, vision, controller and (optionally) the recorder.
+"""The rig: camera, Faulhaber drive, vision, controller and (optionally) the recorder.
 
 On the rig's ROS 2 Jazzy install (or docker/compose.rig.yaml)::
 
     ros2 launch fmtej_controller rig.launch.py serial_port:=/dev/ttyUSB0 \\
         calibration:=/path/calibration.yaml bag_path:=/data/run1
 
-The camera is not started here: run a camera driver that publishes ``camera/image_raw``
-(``usb_cam`` or ``v4l2_camera`` on Jazzy). The drive node is a lifecycle node and comes up
+The camera is fmtej_vision's ``camera_node`` on ``camera_source`` (a V4L2 device or a video
+file) with ``camera_info`` (a camera-info YAML); with ``camera_source:=''`` none is started
+and another driver (``usb_cam``, ``v4l2_camera``) publishes ``camera/image_raw``. The drive node is a lifecycle node and comes up
 *unconfigured, motor disabled*: nothing moves until you configure and activate it by hand
 (``ros2 lifecycle set /fmtej_drive configure``, then ``activate``); the controller commands
 zero torque until both joints are measured. Parameters: the installed
 config/fmtej_controller.yaml (controller and drive sections: the rig's numbers) and
 fmtej_vision's config/fmtej_vision.yaml, then ``calibration`` (written by fmtej-calibrate).
-Arguments: ``serial_port``, ``baud``, ``controller``, ``trajectory``, ``calibration``,
-``bag_path`` (empty: no recorder). The imports are guarded so that this file still imports in
+Arguments: ``serial_port``, ``baud``, ``camera_source``, ``camera_info``, ``controller``,
+``trajectory``, ``calibration``, ``bag_path`` (empty: no recorder). The imports are guarded so that this file still imports in
 the wheel environment, where launch does not exist.
 """
 
@@ -26,7 +27,8 @@ try:
 except ImportError:  # no launch / launch_ros wheels on PyPI
     LaunchDescription = None
 
-ARGUMENTS = {'serial_port': '/dev/ttyUSB0', 'baud': '115200', 'controller': 'fmtej',
+ARGUMENTS = {'serial_port': '/dev/ttyUSB0', 'baud': '115200', 'camera_source': '/dev/video0',
+             'camera_info': '', 'controller': 'fmtej',
              'trajectory': 'case2', 'calibration': '', 'bag_path': ''}
 RECORDED = ['joint_states', 'vision/joint_states', 'effort_controller/commands',
             'fmtej/reference', 'fmtej/end_effector', 'fmtej/debug', '/diagnostics']
@@ -53,6 +55,10 @@ def _nodes(context):
                                   # a missed frame is not yet a lost sensor
                                   'stale_timeout_s': 0.1}]),
     ]
+    if arg['camera_source']:
+        nodes.append(Node(package='fmtej_vision', executable='camera_node', output='screen',
+                          parameters=[{'source': arg['camera_source'],
+                                       'camera_info_file': arg['camera_info']}]))
     if arg['bag_path']:
         nodes.append(Node(package='fmtej_sim', executable='recorder_node', output='screen',
                           parameters=[{'bag_path': arg['bag_path'], 'topics': RECORDED}]))

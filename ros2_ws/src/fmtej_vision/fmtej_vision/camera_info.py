@@ -1,0 +1,77 @@
+"""Camera-info YAML, the format ROS camera drivers and camera_calibration write (pure).
+
+The file (``camera_calibration_parsers``' YAML)::
+
+    image_width: 640
+    image_height: 480
+    camera_name: fmtej_camera
+    camera_matrix: {rows: 3, cols: 3, data: [fx, 0, cx, 0, fy, cy, 0, 0, 1]}
+    distortion_model: plumb_bob
+    distortion_coefficients: {rows: 1, cols: 5, data: [k1, k2, p1, p2, k3]}
+    rectification_matrix: {rows: 3, cols: 3, data: [1, 0, 0, 0, 1, 0, 0, 0, 1]}
+    projection_matrix: {rows: 3, cols: 4, data: [fx, 0, cx, 0, 0, fy, cy, 0, 0, 0, 1, 0]}
+
+:func:`load_camera_info` returns the fields of a sensor_msgs/CameraInfo (``width``,
+``height``, ``distortion_model``, ``d``, ``k``, ``r``, ``p``) as plain lists, and
+:func:`dump_camera_info` writes them back; no rclpy.
+"""
+
+import math
+
+import yaml
+
+from fmtej_vision.errors import CalibrationError
+
+_MATRICES = (('camera_matrix', 'k', 3, 3), ('rectification_matrix', 'r', 3, 3),
+             ('projection_matrix', 'p', 3, 4))
+
+
+def _matrix(doc, key, rows, cols, where):
+    block = doc.get(key)
+    if not isinstance(block, dict) or 'data' not in block:
+        raise CalibrationError(f'{where}: {key} needs rows, cols and data')
+    data = [float(v) for v in block['data']]
+    if (block.get('rows'), block.get('cols')) != (rows, cols) or len(data) != rows * cols:
+        raise CalibrationError(f'{where}: {key} must be {rows}x{cols} with {rows * cols} '
+                               f'values, got {block.get("rows")}x{block.get("cols")} and '
+                               f'{len(data)}')
+    if not all(math.isfinite(v) for v in data):
+        raise CalibrationError(f'{where}: {key} has a value that is not finite')
+    return data
+
+
+def load_camera_info(path):
+    """CameraInfo fields from a camera-info YAML file; CalibrationError saying what is wrong."""
+    try:
+        doc = yaml.safe_load(open(path).read())
+    except (OSError, yaml.YAMLError) as exc:
+        raise CalibrationError(f'cannot read camera info {path}: {exc}') from None
+    if not isinstance(doc, dict):
+        raise CalibrationError(f'{path}: not a camera-info mapping')
+    try:
+        width, height = int(doc['image_width']), int(doc['image_height'])
+    except (KeyError, TypeError, ValueError):
+        raise CalibrationError(f'{path}: image_width and image_height are required') from None
+    fields = {'width': width, 'height': height,
+              'distortion_model': str(doc.get('distortion_model', 'plumb_bob'))}
+    for key, name, rows, cols in _MATRICES:
+        fields[name] = _matrix(doc, key, rows, cols, path)
+    d = doc.get('distortion_coefficients', {'rows': 1, 'cols': 5, 'data': [0.0] * 5})
+    fields['d'] = _matrix(doc | {'distortion_coefficients': d}, 'distortion_coefficients', 1,
+                          len(d.get('data', [])), path)
+    return fields
+
+
+def dump_camera_info(fields, path, camera_name='fmtej_camera'):
+    """Write CameraInfo ``fields`` (as :func:`load_camera_info` returns) to ``path``."""
+    doc = {'image_width': int(fields['width']), 'image_height': int(fields['height']),
+           'camera_name': camera_name}
+    for key, name, rows, cols in _MATRICES:
+        if key == 'rectification_matrix':
+            doc['distortion_model'] = fields['distortion_model']
+            doc['distortion_coefficients'] = {'rows': 1, 'cols': len(fields['d']),
+                                              'data': [float(v) for v in fields['d']]}
+        doc[key] = {'rows': rows, 'cols': cols, 'data': [float(v) for v in fields[name]]}
+    with open(path, 'w') as handle:
+        yaml.safe_dump(doc, handle, sort_keys=False)
+    return path

@@ -1,0 +1,118 @@
+"""The camera node on a video file the test writes, and the camera-info YAML it reads."""
+
+import time
+
+import cv2
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip('rclpy')
+
+from rclpy.context import Context  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.qos import qos_profile_sensor_data, QoSProfile  # noqa: E402
+from sensor_msgs.msg import CameraInfo, Image  # noqa: E402
+
+from fmtej_controller.arm import PlanarArm  # noqa: E402
+from fmtej_sim.camera import Camera, camera_params  # noqa: E402
+from fmtej_vision.camera_info import dump_camera_info, load_camera_info  # noqa: E402
+from fmtej_vision.camera_node import CameraNode, CameraSourceError, open_source  # noqa: E402
+from fmtej_vision.errors import CalibrationError  # noqa: E402
+from fmtej_vision.image import image_to_array  # noqa: E402
+
+W, H, FPS, FRAMES = 160, 120, 30.0, 30
+
+
+def square_at(k):
+    """Top-left corner (u, v) of the 24 px red square in frame k."""
+    return 10 + 3 * k, 20 + 2 * k
+
+
+def write_video(path):
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*'MJPG'), FPS, (W, H))
+    assert writer.isOpened(), 'OpenCV cannot write MJPG video here'
+    for k in range(FRAMES):
+        frame = np.full((H, W, 3), 60, np.uint8)
+        u, v = square_at(k)
+        frame[v:v + 24, u:u + 24] = (0, 0, 230)
+        writer.write(frame)
+    writer.release()
+    return path
+
+
+def red_centre(frame):
+    mask = (frame[:, :, 2] > 150) & (frame[:, :, 0] < 100)
+    vs, us = np.nonzero(mask)
+    return us.mean(), vs.mean()
+
+
+def test_camera_info_yaml_round_trip_and_refusals(tmp_path):
+    arm = PlanarArm(lengths=(0.4, 0.4), com=(0.2, 0.2), masses=(0.25, 0.15),
+                    inertias=(0.003, 0.002))
+    fields = Camera(camera_params('rig_distorted'), arm).camera_info_fields()
+    loaded = load_camera_info(dump_camera_info(fields, tmp_path / 'cam.yaml'))
+    assert loaded.keys() == fields.keys()
+    for key in ('k', 'r', 'p', 'd'):
+        np.testing.assert_allclose(loaded[key], fields[key], rtol=0, atol=1e-12)
+    assert (loaded['width'], loaded['height']) == (640, 480)
+    text = (tmp_path / 'cam.yaml').read_text().replace('rows: 3', 'rows: 2', 1)
+    (tmp_path / 'bad.yaml').write_text(text)
+    with pytest.raises(CalibrationError, match='camera_matrix must be 3x3'):
+        load_camera_info(tmp_path / 'bad.yaml')
+    with pytest.raises(CalibrationError, match='cannot read'):
+        load_camera_info(tmp_path / 'missing.yaml')
+
+
+def test_a_source_that_does_not_exist_is_refused_with_its_name(tmp_path):
+    with pytest.raises(CameraSourceError, match='nowhere.avi'):
+        open_source(str(tmp_path / 'nowhere.avi'))
+
+
+def test_video_file_frames_arrive_in_order_with_their_camera_info(tmp_path):
+    video = write_video(tmp_path / 'arm.avi')
+    info_file = tmp_path / 'cam.yaml'
+    fields = {'width': W, 'height': H, 'distortion_model': 'plumb_bob', 'd': [0.1, 0, 0, 0, 0],
+              'k': [200.0, 0, 80, 0, 200.0, 60, 0, 0, 1], 'r': [1.0, 0, 0, 0, 1, 0, 0, 0, 1],
+              'p': [200.0, 0, 80, 0, 0, 200.0, 60, 0, 0, 0, 1, 0]}
+    dump_camera_info(fields, info_file)
+    context = Context()
+    rclpy.init(context=context)
+    probe = rclpy.create_node('probe', context=context)
+    images, infos = [], []
+    qos = QoSProfile(depth=100, reliability=qos_profile_sensor_data.reliability)
+    probe.create_subscription(Image, 'camera/image_raw', images.append, qos)
+    probe.create_subscription(CameraInfo, 'camera/camera_info', infos.append, qos)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(probe)
+    node = None
+    try:
+        node = CameraNode(context=context, parameter_overrides=[
+            Parameter('source', value=str(video)), Parameter('loop', value=False),
+            Parameter('camera_info_file', value=str(info_file))])
+        executor.add_node(node)
+        deadline = time.monotonic() + 20.0
+        while node._status != 'end of the video file' and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        for _ in range(20):
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        probe.destroy_node()
+        rclpy.try_shutdown(context=context)
+    # Discovery may take the first frames; the rest come, in order, where they were drawn.
+    assert len(images) >= FRAMES // 2, len(images)
+    centres = [red_centre(image_to_array(m.encoding, m.height, m.width, m.step, m.data))
+               for m in images]
+    expected = [(square_at(k)[0] + 11.5, square_at(k)[1] + 11.5) for k in range(FRAMES)]
+    ks = []
+    for u, v in centres:
+        k = int(np.argmin([np.hypot(u - a, v - b) for a, b in expected]))
+        assert np.hypot(u - expected[k][0], v - expected[k][1]) < 1.0, (u, v, expected[k])
+        ks.append(k)
+    assert ks == sorted(ks) and len(set(ks)) == len(ks) and ks[-1] == FRAMES - 1
+    stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in images]
+    assert all(b > a for a, b in zip(stamps, stamps[1:]))
+    assert infos and list(infos[-1].k) == fields['k'] and list(infos[-1].d) == fields['d']
