@@ -6,6 +6,11 @@
 #   docker build -f docker/Dockerfile -t fmtej .
 #   docker run --rm fmtej ros2 run fmtej_sim fmtej-experiment --scenario case2 \
 #       --controller all --out /tmp/results/case2
+#   docker run --rm fmtej ros2 launch fmtej_sim fmtej_sim.launch.py bag_path:=/tmp/bag
+# or docker compose with docker/compose.sim.yaml (the simulated graph) and
+# docker/compose.rig.yaml (the rig: serial line and camera passed through, host network).
+# tests/test_packaging.py checks that this installs what the package.xml files declare
+# (rosdep) and by pip only what has no rosdep key. No engine has built it here (CI has none).
 FROM ros:jazzy
 
 SHELL ["/bin/bash", "-o", "pipefail", "-c"]

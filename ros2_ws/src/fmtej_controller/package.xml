@@ -13,6 +13,7 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
@@ -21,7 +22,6 @@
   <exec_depend>lifecycle_msgs</exec_depend>
 
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-yaml</exec_depend>
   <!-- scikit-fuzzy (the reference fuzzy implementation) imports scipy and networkx. -->
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-networkx</exec_depend>

@@ -28,7 +28,6 @@ setup(
             'fmtej-bench-fuzzy = fmtej_controller.bench_fuzzy:main',
             'controller_node = fmtej_controller.controller_node:main',
             'drive_node = fmtej_controller.drive_node:main',
-            'fmtej-bench-drive = fmtej_controller.bench_drive:main',
         ],
     },
 )

@@ -33,6 +33,7 @@ setup(
             'recorder_node = fmtej_sim.recorder_node:main',
             'fmtej-analyze = fmtej_sim.analyze:main',
             'fmtej-bench-graph = fmtej_sim.bench_graph:main',
+            'fmtej-bench-drive = fmtej_sim.bench_drive:main',
         ],
     },
 )

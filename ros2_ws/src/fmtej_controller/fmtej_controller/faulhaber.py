@@ -1,7 +1,7 @@
 """Faulhaber MCDC 3006 S / MCDC 2805 over RS232: the protocol client and the motor model.
 
 Pure (no rclpy): the drive node (:mod:`fmtej_controller.drive_node`) and the benchmark
-(:mod:`fmtej_controller.bench_drive`) are thin users of it; the emulator of
+(:mod:`fmtej_sim.bench_drive`) are thin users of it; the emulator of
 :mod:`fmtej_sim.faulhaber_emulator` speaks the other end. docs/drive.md says which parts of the
 protocol the Communication and Function Manual confirms and which are assumptions.
 
