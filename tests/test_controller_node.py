@@ -17,6 +17,7 @@ from rclpy.context import Context  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy  # noqa: E402
+from geometry_msgs.msg import PointStamped  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
@@ -32,12 +33,12 @@ TABLE5_ARM = [Parameter('link_lengths_m', value=[0.5, 0.5]),
 
 
 @pytest.fixture
-def graph():
+def graph(request):
     context = Context()
     rclpy.init(context=context)
     node = ControllerNode(context=context, parameter_overrides=TABLE5_ARM + [
         Parameter('control_rate_hz', value=200.0), Parameter('filter_cutoff_hz', value=50.0),
-        Parameter('stale_timeout_s', value=0.5)])
+        Parameter('stale_timeout_s', value=0.5), *getattr(request, 'param', [])])
     peer = rclpy.create_node('fmtej_test_plant', context=context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
@@ -100,21 +101,49 @@ def test_out_of_range_gain_is_rejected_with_its_reason_and_a_valid_one_applies(g
     assert node.get_parameter('kp').value == 40.0
 
 
-def test_lockstep_loop_over_topics_moves_the_arm_towards_the_target(graph):
+def lockstep(graph, steps, target):
+    """Step the Table-5 plant in lockstep with the node for ``steps`` of 5 ms; the errors."""
     params = build_plant(preset_dict('table5'))
     plant = Plant(params, [-0.68, 1.57])
     dt = 1.0 / 200.0
     errors = []
-    for _ in range(400):                  # 2 s of the case-2 move
+    for _ in range(steps):
         q, qd = plant.measure()
         publish_state(graph, q, qd)
         tau = next_command(graph)
         assert len(tau) == 1 and math.isfinite(tau[0]) and abs(tau[0]) <= 0.5 + 1e-12
         plant.step(tau, dt)
-        errors.append(0.2 - (0.5 * math.sin(plant.q[0]) + 0.5 * math.sin(sum(plant.q))))
+        errors.append(target - (0.5 * math.sin(plant.q[0]) + 0.5 * math.sin(sum(plant.q))))
+    return errors
+
+
+def test_lockstep_loop_over_topics_moves_the_arm_towards_the_target(graph):
+    errors = lockstep(graph, 400, 0.2)    # 2 s of the case-2 move
     # The reference rises to 0.2 m in ~0.5 s; the arm starts at y = 0.074 m. Measured after
     # 2 s of node time: the error is below a third of the initial 126 mm.
     assert abs(errors[-1]) < 0.126 / 3
+
+
+@pytest.mark.parametrize('graph', [[Parameter('trajectory', value='setpoint')]], indirect=True)
+def test_setpoint_topic_moves_the_arm_to_each_target(graph):
+    # Before any setpoint the reference holds where the arm is: y = 0.074 m, a tiny error.
+    assert max(abs(e) for e in lockstep(graph, 40, 0.0740)) < 2e-3
+    target = PointStamped()
+    target.point.y = 0.15
+    pub = graph['peer'].create_publisher(PointStamped, 'fmtej/setpoint', 10)
+    deadline = time.monotonic() + 5.0
+    while pub.get_subscription_count() < 1 and time.monotonic() < deadline:
+        graph['executor'].spin_once(timeout_sec=0.05)
+    pub.publish(target)
+    graph['executor'].spin_once(timeout_sec=0.1)
+    errors = lockstep(graph, 400, 0.15)   # note: a fresh plant, the same start
+    # The node took the 0.15 m target: from 76 mm of error to a fraction of it in 2 s.
+    assert abs(errors[0]) > 0.07 and abs(errors[-1]) < 0.076 / 3
+    # A target beyond the reach is refused: the reference stays (the arm holds near 0.15 m).
+    target.point.y = 5.0
+    pub.publish(target)
+    graph['executor'].spin_once(timeout_sec=0.1)
+    assert graph['node']._trajectory.sample(1e3)[0][0] == pytest.approx(0.15)
 
 
 def test_stale_measurement_makes_the_node_command_zero(graph):

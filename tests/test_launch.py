@@ -99,6 +99,18 @@ def test_controller_yaml_is_the_rig_preset_and_the_paper_table4_gains():
         assert params[key] == pytest.approx(value, rel=1e-12), key
 
 
+def test_drive_yaml_is_the_rig_presets_gearhead_and_encoder():
+    from fmtej_sim.presets import RIG_ENCODER_COUNTS, RIG_GEAR_RATIO
+    doc = yaml.safe_load((SRC / 'fmtej_controller' / 'config' / 'fmtej_controller.yaml')
+                         .read_text())
+    drive, control = doc['fmtej_drive']['ros__parameters'], \
+        doc['fmtej_controller']['ros__parameters']
+    assert drive['gear_ratio'] == RIG_GEAR_RATIO
+    assert drive['encoder_counts'] * drive['gear_ratio'] == RIG_ENCODER_COUNTS
+    assert drive['torque_limit_nm'] == control['torque_limit_nm'] \
+        == build_plant(preset_dict('rig')).torque_limit[0]
+
+
 def launch_nodes(path):
     """[(package, executable)] of every ``Node(package=..., executable=...)`` in a file."""
     found = []

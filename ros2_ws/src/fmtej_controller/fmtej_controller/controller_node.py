@@ -28,11 +28,12 @@ from std_srvs.srv import SetBool, Trigger
 
 import numpy as np
 
-from fmtej_controller.arm import PlanarArm
+from fmtej_controller.arm import PlanarArm, task_position
 from fmtej_controller.laws import (ControlConfigError, INTERNAL_NAMES, LAW_NAMES, law_config,
                                    MeasurementError, TaskSpaceController)
 from fmtej_controller.node_runner import run_node
-from fmtej_controller.trajectories import PAPER_TRAJECTORIES
+from fmtej_controller.trajectories import (Constant, ExponentialStep, PAPER_TRAJECTORIES,
+                                           TaskTrajectory)
 
 # Live-tunable gains and thresholds: (name, LawConfig field, default, low, high, description).
 TUNABLE = (
@@ -62,7 +63,12 @@ class ControllerNode(Node):
             read_only=True, description='timer rate of the control step (Hz)',
             floating_point_range=_range(10.0, 5000.0)))
         self.declare_parameter('trajectory', 'case2', ParameterDescriptor(
-            read_only=True, description=f'reference: {", ".join(PAPER_TRAJECTORIES)}'))
+            read_only=True, description=f'reference: {", ".join(PAPER_TRAJECTORIES)}, or '
+            'setpoint (targets y in m on fmtej/setpoint, geometry_msgs/PointStamped)'))
+        self.declare_parameter('setpoint_rate', 10.0, ParameterDescriptor(
+            description='with trajectory setpoint: the reference moves to a new target as '
+            'eq. (29), y0 + (y - y0)(1 - exp(-rate t)) (1/s; 10 as case 2)',
+            floating_point_range=_range(0.01, 1000.0)))
         self.declare_parameter('stale_timeout_s', 0.05, ParameterDescriptor(
             description='a measurement older than this commands zero torque (s)',
             floating_point_range=_range(1e-3, 10.0)))
@@ -91,10 +97,12 @@ class ControllerNode(Node):
                               masses=tuple(gp('link_masses_kg').value),
                               inertias=tuple(gp('link_inertias_kgm2').value))
         name = gp('trajectory').value
-        if name not in PAPER_TRAJECTORIES:
-            raise ValueError(f'trajectory must be one of {tuple(PAPER_TRAJECTORIES)}, '
-                             f'got {name!r}')
-        self._trajectory = PAPER_TRAJECTORIES[name]()
+        if name not in PAPER_TRAJECTORIES and name != 'setpoint':
+            raise ValueError(f'trajectory must be one of {tuple(PAPER_TRAJECTORIES)} or '
+                             f'setpoint, got {name!r}')
+        # With setpoints the reference is made at the first measurement (hold where the arm
+        # is) and remade at each target.
+        self._trajectory = PAPER_TRAJECTORIES[name]() if name != 'setpoint' else None
         self._period = 1.0 / gp('control_rate_hz').value
         self._fresh_only = bool(gp('fresh_samples_only').value)
         self._controller = TaskSpaceController(self._arm, self._config_from({}))
@@ -112,6 +120,8 @@ class ControllerNode(Node):
                                  qos_profile_sensor_data)
         self.create_subscription(JointState, 'vision/joint_states', self._on_elbow,
                                  qos_profile_sensor_data)
+        if name == 'setpoint':
+            self.create_subscription(PointStamped, 'fmtej/setpoint', self._on_setpoint, reliable)
         self.create_service(SetBool, '~/enable', self._on_enable)
         self.create_service(Trigger, '~/reset_integrator', self._on_reset)
         self._joints = {}            # name -> (position, velocity, receive time s, stamp s)
@@ -120,6 +130,7 @@ class ControllerNode(Node):
         self._last_step = None       # node-clock time of the last control step (s)
         self._last_sample = None     # stamp of the shoulder sample the last step used (s)
         self._last_tau = None        # the last command computed
+        self._pending = None         # a setpoint that came before the first measurement
         self._status = 'starting'
         self._steps = 0
         self._timing = TimingStats()
@@ -179,6 +190,24 @@ class ControllerNode(Node):
     def _on_elbow(self, msg):
         self._store(msg)
 
+    def _on_setpoint(self, msg):
+        """A new target y (m): the reference moves there from where it is now."""
+        target, reach = msg.point.y, sum(self._arm.lengths)
+        if not math.isfinite(target) or abs(target) >= reach:
+            self.get_logger().warn(f'ignoring setpoint y = {target} m: it must be finite and '
+                                   f'within the reach of {reach:g} m')
+            return
+        now = self._now()
+        here = (self._trajectory.sample(now - self._start)[0][0]
+                if self._trajectory is not None and self._start is not None else None)
+        if here is None:
+            self._pending = target            # applied at the first measurement
+            return
+        self._trajectory = TaskTrajectory((ExponentialStep(
+            final=target, rate=self.get_parameter('setpoint_rate').value, initial=here),))
+        self._start = now
+        self.get_logger().info(f'setpoint y = {target:g} m (from {here:.4f} m)')
+
     def _on_enable(self, request, response):
         self._enabled = bool(request.data)
         if self._enabled:
@@ -215,6 +244,17 @@ class ControllerNode(Node):
     def _publish_command(self, tau):
         self._cmd_pub.publish(Float64MultiArray(data=[float(t) for t in tau]))
 
+    def _hold_here(self, q, now):
+        """Setpoint mode, first measurement: the reference holds the measured end-effector y,
+        then moves to a setpoint that came before it."""
+        y = float(task_position(self._arm, q)[0])
+        self._trajectory = TaskTrajectory((Constant(y),))
+        if self._pending is not None:
+            self._trajectory = TaskTrajectory((ExponentialStep(
+                final=self._pending, rate=self.get_parameter('setpoint_rate').value,
+                initial=y),))
+            self._pending = None
+
     def _hold(self, reason):
         """Command zero torque and say why; the next active step starts a fresh dt."""
         self._status = reason + ': commanding zero torque'
@@ -235,6 +275,8 @@ class ControllerNode(Node):
             return
         if self._start is None:
             self._start = now
+            if self.get_parameter('trajectory').value == 'setpoint':
+                self._hold_here(measured[0], now)
         sample = self._joints['shoulder'][3]
         if self._fresh_only and self._last_tau is not None and sample == self._last_sample:
             return                   # no new sample: the plant or drive holds the last command
