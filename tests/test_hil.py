@@ -37,7 +37,7 @@ DURATION = 20.0          # s of reference; case 2 settles in about 7 s on the ri
 # when it runs faster than its measurements (measured: a limit cycle at 500 Hz over 100 Hz).
 RATE = 1000.0
 FILTER_HZ = 100.0        # the default command low-pass
-DRIVE_RATE = 100.0       # drive cycle (Hz): the default (150 asked gave 120 Hz and no better: note)
+DRIVE_RATE = 100.0       # drive cycle (Hz): the default (150 asked ran at 120 Hz, no better)
 Q0 = (-0.68, 1.57)
 RIG_ARM = arm_arguments(build_plant(preset_dict('rig')).arm)
 

@@ -20,8 +20,8 @@ A lifecycle node (demos ``lifecycle_py`` idiom) and a thin adapter over
 With ``send_on_command`` each command goes to the drive when it arrives (less delay; the cycle
 then only reads, and sends only when no command came since the last cycle).
 
-Serial I/O runs in the cycle timer (and the command callback), bounded: every wait for a reply is at most
-``reply_timeout_s`` (twice, with the retry), so a cycle takes at most
+Serial I/O runs in the cycle timer (and the command callback), bounded: every wait for a reply
+is at most ``reply_timeout_s`` (twice, with the retry), so a cycle takes at most
 2 x (3 queries + 1 command) x reply_timeout_s. ``/diagnostics`` reports the achieved rate, the
 round trips, current, temperature and status bits (OST and TEM are read every
 ``slow_query_every`` cycles, alternately).

@@ -224,7 +224,6 @@ class PlantNode(Node):
             self._timer.cancel()
             rclpy.try_shutdown(context=self.context)
 
-
     def _film(self, stamp):
         """A frame every camera period, of the state now (mid-exposure), stamped now and
         published ``latency_s`` later, with its CameraInfo."""
