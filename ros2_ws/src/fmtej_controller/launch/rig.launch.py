@@ -8,8 +8,9 @@ On the rig's ROS 2 Jazzy install (or docker/compose.rig.yaml)::
 The camera is fmtej_vision's ``camera_node`` on ``camera_source`` (a V4L2 device or a video
 file) with ``camera_info`` (a camera-info YAML); with ``camera_source:=''`` none is started
 and another driver (``usb_cam``, ``v4l2_camera``) publishes ``camera/image_raw``. The drive
-node is a lifecycle node and comes up *unconfigured, motor disabled*: nothing moves until you configure and activate it by hand
-(``ros2 lifecycle set /fmtej_drive configure``, then ``activate``); the controller commands
+node is a lifecycle node and comes up *unconfigured, motor disabled*: nothing moves until you
+configure and activate it by hand (``ros2 lifecycle set /fmtej_drive configure``, then
+``activate``); the controller commands
 zero torque until both joints are measured. Parameters: the installed
 config/fmtej_controller.yaml (controller and drive sections: the rig's numbers) and
 fmtej_vision's config/fmtej_vision.yaml, then ``calibration`` (written by fmtej-calibrate).
