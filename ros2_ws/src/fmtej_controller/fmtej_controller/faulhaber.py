@@ -516,11 +516,13 @@ class DriveCycle:
         self._last_limit = (lcc_ma, lpc_ma)
 
     def read(self):
-        names = ['POS', 'GN'] + (['GRC'] if self.read_current else [])
+        # POS last: it is the reading the law acts on most, so it should be the freshest when
+        # the cycle publishes (each exchange costs ~1.4 ms at 115200 baud).
+        names = (['GRC'] if self.read_current else []) + ['GN', 'POS']
         values = self.client.query_many(names, self.pipeline)
-        counts, rpm = values[0], values[1]
+        rpm, counts = values[-2], values[-1]
         if self.read_current:
-            current_ma = values[2]
+            current_ma = values[0]
         else:
             current_ma = int(round(1000 * (self.last_command.current
                                            if self.last_command else 0.0)))
