@@ -23,6 +23,7 @@ fmtej_plant:
     camera: false               # render camera/image_raw + camera_info (fmtej_sim.camera)
     camera_preset: rig          # 640x480, 60 fps, 10 ms latency (docs/vision.md)
     camera_overrides: '{}'      # YAML mapping of camera fields, e.g. '{fps: 30.0}'
+    camera_reliable: false      # true: frames reliable depth 2 (fmtej-graph; see docs/graph.md)
 fmtej_recorder:
   ros__parameters:
     # bag_path is per run and has no default: -p bag_path:=<new folder>

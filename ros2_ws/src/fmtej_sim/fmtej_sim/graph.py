@@ -101,7 +101,7 @@ def graph_parameters(scenario, controller, control_rate_hz, time_scale, bag, cam
         from fmtej_sim.camera import camera_params
         cam = camera_params('rig', **camera)           # refuses a bad field now
         params['fmtej_plant'].update(
-            camera=True, publish_elbow=False, camera_preset='rig',
+            camera=True, camera_reliable=True, publish_elbow=False, camera_preset='rig',
             camera_overrides=yaml.safe_dump(dict(camera), default_flow_style=True).strip())
         params['fmtej_vision'].update(use_sim_time=True, reliable_images=True)
         # Frames come every 1/fps; one refused frame must not read as a lost sensor.

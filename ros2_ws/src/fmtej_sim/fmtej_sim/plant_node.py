@@ -101,6 +101,10 @@ class PlantNode(Node):
         self.declare_parameter('camera_overrides', '{}', ParameterDescriptor(
             description='YAML mapping of CameraParams fields over the preset, e.g. '
             "'{fps: 30.0, latency_s: 0.03}'", **ro))
+        self.declare_parameter('camera_reliable', False, ParameterDescriptor(
+            description='publish the frames reliably (depth 2) instead of on sensor-data QoS: '
+            'best-effort 900 kB frames are lost by the DDS fragment (docs/graph.md); the '
+            'vision node must then subscribe with reliable_images', **ro))
         self.declare_parameter('stop_after_s', 0.0, ParameterDescriptor(
             description='end the process once the simulation reaches this time (s; 0: run '
             'until stopped); how fmtej-graph runs a scenario for its duration', **ro,
@@ -133,13 +137,10 @@ class PlantNode(Node):
                 **_mapping(gp('camera_overrides').value, 'camera_overrides')), params.arm)
             self._next_frame = 0.0
             self._frames = deque()      # (publication time s, Image) waiting for the latency
-            # Reliable, depth 2: best-effort frames of this size are lost by the fragment
-            # over DDS (fmtej_vision.vision_node, reliable_images); best-effort readers
-            # still match.
-            self._image_pub = self.create_publisher(Image, 'camera/image_raw', QoSProfile(
-                depth=2, reliability=ReliabilityPolicy.RELIABLE))
-            self._info_pub = self.create_publisher(CameraInfo, 'camera/camera_info',
-                                                   qos_profile_sensor_data)
+            qos = (QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE)
+                   if gp('camera_reliable').value else qos_profile_sensor_data)
+            self._image_pub = self.create_publisher(Image, 'camera/image_raw', qos)
+            self._info_pub = self.create_publisher(CameraInfo, 'camera/camera_info', qos)
             self._info = CameraInfo(**self._camera.camera_info_fields())
         self._steps = 0
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
