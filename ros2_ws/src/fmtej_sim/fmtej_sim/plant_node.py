@@ -1,9 +1,10 @@
-"""Plant node: the simulated arm as ROS 2 topics (issue #4, in progress).
+"""Plant node: the simulated arm as ROS 2 topics (docs/graph.md).
 
 Advances :class:`fmtej_sim.plant.Plant` at ``rate_hz`` with the last effort command held, and
 publishes what the rig's sensors would: ``joint_states`` (the shoulder as the encoder and drive
-see it), ``vision/joint_states`` (the elbow, until the vision node of #5 takes over) and the
-true state on ``sim/ground_truth``. In sim time (``sim_time: true``) it also publishes
+see it, at ``shoulder_rate_hz``), ``vision/joint_states`` (the elbow at ``elbow_rate_hz`` with
+``elbow_latency_s``), or with ``camera`` the camera's frames on ``camera/image_raw`` and
+``camera/camera_info`` for the vision node, and the true state on ``sim/ground_truth``. In sim time (``sim_time: true``) it also publishes
 ``/clock`` and runs at ``time_scale`` times real time, so a slow machine changes the wall time,
 not the result; the other nodes then run with ``use_sim_time``.
 
