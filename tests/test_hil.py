@@ -124,10 +124,6 @@ def _steady_state_error(series):
     return float(np.mean(np.abs(e[t >= t[-1] - 2.0]))), len(t)
 
 
-def achieved_rate(rates):
-    return float(np.median(rates)) if rates else 0.0
-
-
 def _controller():
     return start_node('fmtej_controller', 'controller_node', [
         '-p', f'control_rate_hz:={RATE}', '-p', f'filter_cutoff_hz:={FILTER_HZ}',
@@ -163,6 +159,9 @@ def hil_loop(tmp_path_factory):
         procs['drive'] = start_node('fmtej_controller', 'drive_node', [
             '-p', f'port:={link}', '-p', 'baud:=115200', '-p', f'rate_hz:={DRIVE_RATE}',
             '-p', f'joint_offset_rad:={Q0[0]}', '-p', 'send_on_command:=true',
+            # one write for the cycle's three queries: 2.4 ms instead of 4.2 ms from the
+            # position reading to the published joint_states (docs/drive.md)
+            '-p', 'pipeline_queries:=true',
             # A loaded CI machine stalls processes for tens of ms: a longer reply timeout
             # than the 50 ms default keeps that from reading as a dead drive.
             '-p', 'reply_timeout_s:=0.2',
@@ -206,18 +205,18 @@ def test_hil_loop_matches_the_direct_loop(direct_loop, hil_loop):
     pairs = np.array([(t, ref[t] - y) for t, y in series['ee'] if t in ref])
     early = np.mean(np.abs(pairs[pairs[:, 0] < pairs[0, 0] + 2.0, 1]))
     assert ss_hil < 0.5 * early, (ss_hil, early, logs)
+    assert state == 'inactive'
     bound = max(2.0 * ss_direct, ss_direct + 0.3e-3)
     if ss_hil > bound:
-        # Measured here: 3-18 mm over the processes, against 0.2 mm for the same law, drive
-        # path, pty and emulator in lockstep (test_lockstep_loop_through_the_serial_line): the
-        # controller node's own timer is not synchronised with the drive's samples, and the
-        # law (its kt tau^ memory, its differenced e') limit-cycles on repeated or skipped
-        # samples; a loaded machine makes it worse. Reported in docs/drive.md.
-        pytest.xfail(f'issue bound not met over processes: HIL {ss_hil * 1e3:.2f} mm > '
-                     f'{bound * 1e3:.2f} mm (drive cycle {achieved_rate(rates):.0f} Hz)')
+        # Issue #6's bound is not met reliably (so issue #6 is open). Measured here with the
+        # queries pipelined: HIL 0.42-0.49 mm against bounds of 0.50-0.60 mm in five runs,
+        # 0.606 against 0.536 mm in a sixth; one query at a time: 0.49-0.70 mm, over the bound
+        # in most runs. What is left is the serial delay the lockstep test does not have
+        # (docs/drive.md). The physics asserted above holds in every run.
+        pytest.xfail(f'issue #6 bound not met over processes: HIL {ss_hil * 1e3:.3f} mm > '
+                     f'{bound * 1e3:.3f} mm (direct {ss_direct * 1e3:.3f} mm)')
     # Issue #6: within 2x of the direct loop or within 0.3 mm of it, whichever is looser.
     assert ss_hil <= bound, (ss_hil, ss_direct, logs)
-    assert state == 'inactive'
 
 
 def test_the_drive_reports_the_torque_the_controller_commands(hil_loop):
