@@ -203,8 +203,7 @@ class ControllerNode(Node):
         if here is None:
             self._pending = target            # applied at the first measurement
             return
-        self._trajectory = TaskTrajectory((ExponentialStep(
-            final=target, rate=self.get_parameter('setpoint_rate').value, initial=here),))
+        self._trajectory = self._move(here, target)
         self._start = now
         self.get_logger().info(f'setpoint y = {target:g} m (from {here:.4f} m)')
 
@@ -248,12 +247,14 @@ class ControllerNode(Node):
         """Setpoint mode, first measurement: the reference holds the measured end-effector y,
         then moves to a setpoint that came before it."""
         y = float(task_position(self._arm, q)[0])
-        self._trajectory = TaskTrajectory((Constant(y),))
-        if self._pending is not None:
-            self._trajectory = TaskTrajectory((ExponentialStep(
-                final=self._pending, rate=self.get_parameter('setpoint_rate').value,
-                initial=y),))
-            self._pending = None
+        self._trajectory = (TaskTrajectory((Constant(y),)) if self._pending is None
+                            else self._move(y, self._pending))
+        self._pending = None
+
+    def _move(self, initial, target):
+        """The reference from ``initial`` to ``target`` (m) as eq. (29), at setpoint_rate."""
+        return TaskTrajectory((ExponentialStep(
+            final=target, rate=self.get_parameter('setpoint_rate').value, initial=initial),))
 
     def _hold(self, reason):
         """Command zero torque and say why; the next active step starts a fresh dt."""

@@ -27,7 +27,6 @@ round trips, current, temperature and status bits (OST and TEM are read every
 ``slow_query_every`` cycles, alternately).
 """
 
-import math
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -40,7 +39,7 @@ from std_msgs.msg import Float64MultiArray
 from fmtej_controller.faulhaber import (decode_status, DriveConfigError, DriveCycle,
                                         DrivePortError, FaulhaberClient, FaulhaberError,
                                         MotorModel, STRATEGIES)
-from fmtej_controller.node_runner import run_node
+from fmtej_controller.node_runner import effort_command, run_node
 
 OVERTEMPERATURE_BIT = 7
 
@@ -306,12 +305,10 @@ class DriveNode(LifecycleNode):
     # --- the cycle --------------------------------------------------------------------------
 
     def _on_command(self, msg):
-        data = list(msg.data)
-        if len(data) != 1 or not math.isfinite(data[0]):
-            self.get_logger().warn(f'ignoring effort command {data}: need one finite torque',
-                                   throttle_duration_sec=1.0)
+        tau = effort_command(self, msg)
+        if tau is None:
             return
-        self._command = data[0]
+        self._command = tau
         self._command_time = time.monotonic()
         if self._send_on_command and self._timer is not None and self._reading is not None:
             self._exchange(lambda: self._send(self._reading.motor_rpm))

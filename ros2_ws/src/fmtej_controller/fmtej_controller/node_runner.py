@@ -9,6 +9,7 @@ a sim-time timer under it never fired), so ``auto`` is ``events`` on the system 
 ``single_threaded`` with ``use_sim_time``, and ``events`` with ``use_sim_time`` is refused.
 """
 
+import math
 import sys
 
 from rcl_interfaces.msg import ParameterDescriptor
@@ -34,6 +35,17 @@ def make_executor(name, use_sim_time=False):
         from rclpy.experimental import EventsExecutor
         return EventsExecutor()
     raise ValueError(f'executor must be one of {", ".join(EXECUTORS)}, got {name!r}')
+
+
+def effort_command(node, msg):
+    """The torque (N m) of an ``effort_controller/commands`` message, or None after a throttled
+    warning when it is not exactly one finite number: what the plant and the drive accept."""
+    data = list(msg.data)
+    if len(data) != 1 or not math.isfinite(data[0]):
+        node.get_logger().warn(f'ignoring effort command {data}: need one finite torque',
+                               throttle_duration_sec=1.0)
+        return None
+    return data[0]
 
 
 def run_node(node_class, args=None):

@@ -16,7 +16,6 @@ mapping of PlantParams fields in the scenario-file format (``{viscous: [0.0, 0.0
 """
 
 from collections import deque
-import math
 
 import rclpy
 from rclpy.clock import Clock, ClockType
@@ -29,7 +28,7 @@ from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Float64MultiArray
 import yaml
 
-from fmtej_controller.node_runner import run_node
+from fmtej_controller.node_runner import effort_command, run_node
 from fmtej_sim.camera import Camera, camera_params, image_fields
 from fmtej_sim.plant import Plant
 from fmtej_sim.presets import build_plant, preset_names
@@ -162,12 +161,10 @@ class PlantNode(Node):
                                f'{"sim time" if self._sim_time else "real time"}')
 
     def _on_command(self, msg):
-        data = list(msg.data)
-        if len(data) != 1 or not math.isfinite(data[0]):
-            self.get_logger().warn(f'ignoring effort command {data}: need one finite torque',
-                                   throttle_duration_sec=1.0)
+        tau = effort_command(self, msg)
+        if tau is None:
             return
-        self._command = data
+        self._command = [tau]
         self._commands_received += 1
 
     def _stamp(self):
@@ -209,15 +206,13 @@ class PlantNode(Node):
         self._steps += 1
         if self._steps % self._shoulder_every == 0:
             self._shoulder_pub.publish(shoulder)
-        if self._steps % self._elbow_every == 0:
+        if self._publish_elbow and self._steps % self._elbow_every == 0:
             elbow = JointState(name=['elbow'], position=[q[1]], velocity=[qd[1]])
             elbow.header.stamp = stamp          # the sample's time, published later
             self._elbow_queue.append((self._plant.t, elbow))
         queue = self._elbow_queue
         while queue and queue[0][0] <= self._plant.t - self._elbow_latency + 1e-9:
-            elbow = queue.popleft()[1]
-            if self._publish_elbow:
-                self._elbow_pub.publish(elbow)
+            self._elbow_pub.publish(queue.popleft()[1])
         if self._camera is not None:
             self._film(stamp)
         if self._stop_after and self._plant.t >= self._stop_after - 0.5 * self._dt:
