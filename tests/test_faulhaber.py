@@ -397,6 +397,39 @@ def test_the_rig_turns_motor_current_into_shoulder_motion_and_counts():
     assert int(drive.handle('GN')) == round(model.motor_rpm(plant.qd[0]))
 
 
+@pytest.mark.parametrize('speed_delay_steps', [0, 2])
+def test_pos_and_gn_report_one_instant_and_gn_lags_by_the_set_delay(speed_delay_steps):
+    """Accelerating hard (more than 1 rpm of the motor per 1 ms step), GN is the speed of the
+    instant POS reports, or exactly ``speed_delay`` older. GN used to lag POS by a step, which
+    cost the lockstep loop 0.385 against 0.169 mm (fmtej-study-drive, docs/drive.md)."""
+    plant = Plant(build_plant(preset_dict('rig')), [-0.68, 1.57])
+    drive = EmulatedDrive()
+    rig = EmulatedRig(plant, drive, speed_delay=speed_delay_steps * 1e-3)
+    drive.mode, drive.enabled, drive.encoder_counts = 'voltage', True, 2048
+    drive.peak_ma = drive.continuous_ma = 3500
+    model = MotorModel()
+    drive.u_value = model.command(0.5, 0.0).u
+    rates, jumps = [], []
+    for _ in range(60):
+        rig.step(1e-3)
+        rates.append(plant.qd[0])
+        if len(rates) > speed_delay_steps:
+            want = rates[-1 - speed_delay_steps]
+            assert int(drive.handle('GN')) == round(model.motor_rpm(want))
+        jumps.append(model.motor_rpm(rates[-1]) - model.motor_rpm(rates[-2] if len(rates) > 1
+                                                                   else 0.0))
+    assert min(jumps[1:30]) > 1.0          # the test would see a one-step lag
+    counts = int(drive.handle('POS'))
+    assert model.joint_angle(counts) + rig.joint_offset == pytest.approx(
+        plant.q[0], abs=2 * math.pi / (2048 * 14))
+
+
+def test_a_negative_speed_delay_is_refused():
+    plant = Plant(build_plant(preset_dict('rig')), [-0.68, 1.57])
+    with pytest.raises(ValueError, match='speed_delay'):
+        EmulatedRig(plant, EmulatedDrive(), speed_delay=-1e-3)
+
+
 def test_drive_cycle_over_the_pty(link):
     emulator, _, client = link
     cycle = DriveCycle(client, MotorModel(), joint_offset=-0.5)

@@ -11,6 +11,7 @@ within 2x of the direct loop's or within 0.3 mm of it) is asserted when met and 
 the figures when not: it is not met in every run yet (issue #6 open, docs/drive.md). Runs inside scripts/test.sh's private loopback-only network namespace.
 """
 
+import os
 import time
 
 import numpy as np
@@ -29,6 +30,7 @@ from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy  # 
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 
+from fmtej_sim.drive_study import FILTER_HZ, lockstep, Q0  # noqa: E402
 from fmtej_sim.graph import arm_arguments, start_node, stop_process  # noqa: E402
 from fmtej_sim.presets import build_plant, preset_dict  # noqa: E402
 
@@ -37,9 +39,7 @@ DURATION = 20.0          # s of reference; case 2 settles in about 7 s on the ri
 # a fresh shoulder sample each controller step; the law's derivative terms see repeated samples
 # when it runs faster than its measurements (measured: a limit cycle at 500 Hz over 100 Hz).
 RATE = 1000.0
-FILTER_HZ = 100.0        # the default command low-pass
 DRIVE_RATE = 100.0       # drive cycle (Hz): the default (150 asked ran at 120 Hz, no better)
-Q0 = (-0.68, 1.57)
 RIG_ARM = arm_arguments(build_plant(preset_dict('rig')).arm)
 
 
@@ -53,7 +53,7 @@ class Probe:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.series = {'ref': [], 'ee': [], 'cmd': [], 'effort': []}
-        self.drive_status = []
+        self.status = {}        # DiagnosticStatus.name: [statuses], oldest first
         qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
         for topic, key in (('fmtej/reference', 'ref'), ('fmtej/end_effector', 'ee')):
             self.node.create_subscription(
@@ -67,20 +67,25 @@ class Probe:
             lambda m: self.series['effort'].append((time.monotonic(), m.effort[0])),
             qos_profile_sensor_data)
         self.node.create_subscription(
-            DiagnosticArray, '/diagnostics', lambda m: self.drive_status.extend(
-                s for s in m.status if s.name == 'fmtej_drive'), qos)
+            DiagnosticArray, '/diagnostics', lambda m: [
+                self.status.setdefault(s.name, []).append(s) for s in m.status], qos)
 
-    def spin_until(self, condition, timeout, procs):
+    def spin_until(self, condition, timeout, procs, what):
         end = time.monotonic() + timeout
         while not condition():
-            assert time.monotonic() < end, 'timed out waiting'
+            if time.monotonic() >= end:
+                logs = ''.join(f'--- {n}\n{stop_process(p)}' for n, p in procs.items())
+                raise AssertionError(f'timed out after {timeout:g} s waiting for {what}; '
+                                     f'{ {k: len(v) for k, v in self.series.items()} } '
+                                     f'messages so far\n{logs}')
             for name, proc in procs.items():
                 assert proc.poll() is None, f'{name} died:\n{stop_process(proc)}'
             self.executor.spin_once(timeout_sec=0.05)
 
     def call(self, client, request, procs, timeout=20.0):
         """The response, or None if none came within ``timeout`` s."""
-        self.spin_until(lambda: client.service_is_ready(), 20.0, procs)
+        self.spin_until(lambda: client.service_is_ready(), 20.0, procs,
+                        f'service {client.srv_name}')
         future = client.call_async(request)
         end = time.monotonic() + timeout
         while not future.done() and time.monotonic() < end:
@@ -114,7 +119,7 @@ def _run_until_duration(probe, procs):
     def done():
         ref = probe.series['ref']
         return bool(ref) and ref[-1][0] - ref[0][0] >= DURATION
-    probe.spin_until(done, DURATION * 3 + 30.0, procs)
+    probe.spin_until(done, DURATION * 3 + 30.0, procs, f'{DURATION:g} s of reference')
 
 
 def _steady_state_error(series):
@@ -145,7 +150,7 @@ def direct_loop():
     finally:
         probe.close()
         logs = ''.join(stop_process(p) for p in procs.values())
-    return probe.series, logs
+    return probe.series, probe.status, logs
 
 
 @pytest.fixture(scope='module')
@@ -156,7 +161,7 @@ def hil_loop(tmp_path_factory):
         '-p', 'baud:=115200'])}
     probe = Probe()
     try:
-        probe.spin_until(lambda: __import__('os').path.exists(link), 20.0, procs)
+        probe.spin_until(lambda: os.path.exists(link), 20.0, procs, f'the pty link {link}')
         procs['drive'] = start_node('fmtej_controller', 'drive_node', [
             '-p', f'port:={link}', '-p', 'baud:=115200', '-p', f'rate_hz:={DRIVE_RATE}',
             '-p', f'joint_offset_rad:={Q0[0]}', '-p', 'send_on_command:=true',
@@ -181,23 +186,40 @@ def hil_loop(tmp_path_factory):
     finally:
         probe.close()
         logs = ''.join(f'--- {n}\n{stop_process(p)}' for n, p in procs.items())
-    return probe.series, probe.drive_status, state, logs
+    return probe.series, probe.status, state, logs
+
+
+def _values(status):
+    return {kv.key: kv.value for kv in status.values}
+
+
+def _delay_ms(statuses):
+    """Median over the seconds of each second's median actuation delay (ms), and the largest
+    90th percentile, from the plant's or the emulated drive's /diagnostics."""
+    values = [_values(s) for s in statuses]
+    p50 = [float(v['actuation_delay_p50_ms']) for v in values if 'actuation_delay_p50_ms' in v]
+    p90 = [float(v['actuation_delay_p90_ms']) for v in values if 'actuation_delay_p90_ms' in v]
+    return (float(np.median(p50)) if p50 else float('nan'),
+            float(np.max(p90)) if p90 else float('nan'))
 
 
 def test_hil_loop_matches_the_direct_loop(direct_loop, hil_loop):
-    direct, _ = direct_loop
+    direct, direct_status, _ = direct_loop
     series, status, state, logs = hil_loop
     ss_direct, n_direct = _steady_state_error(direct)
     ss_hil, n_hil = _steady_state_error(series)
-    active = [s for s in status if {kv.key: kv.value for kv in s.values}.get('state')
+    active = [v for v in map(_values, status.get('fmtej_drive', [])) if v.get('state')
               == 'active']
-    rates = [float({kv.key: kv.value for kv in s.values}['rate_hz']) for s in active[1:]]
-    rtts = [float({kv.key: kv.value for kv in s.values}.get('round_trip_mean_ms', 'nan'))
-            for s in active[1:]]
+    rates = [float(v['rate_hz']) for v in active[1:]]
+    rtts = [float(v.get('round_trip_mean_ms', 'nan')) for v in active[1:]]
+    delay_direct = _delay_ms(direct_status.get('fmtej_plant', []))
+    delay_hil = _delay_ms(status.get('fmtej_rig_emulator', []))
     print(f'steady-state error: HIL {ss_hil * 1e3:.3f} mm ({n_hil} steps), direct '
           f'{ss_direct * 1e3:.3f} mm ({n_direct} steps); drive rate '
           f'{np.median(rates) if rates else float("nan"):.1f} Hz, mean round trip '
-          f'{np.nanmedian(rtts) if rtts else float("nan"):.3f} ms')
+          f'{np.nanmedian(rtts) if rtts else float("nan"):.3f} ms; actuation delay (sample '
+          f'to command, median / worst p90): HIL {delay_hil[0]:.2f} / {delay_hil[1]:.2f} ms, '
+          f'direct {delay_direct[0]:.2f} / {delay_direct[1]:.2f} ms')
     # One control step per fresh shoulder sample (fresh_samples_only): the drive's cycle.
     assert n_hil > 0.25 * DURATION * DRIVE_RATE, f'too few control steps\n{logs}'
     # Physics that holds on any machine: the loop is closed through the serial line: the
@@ -224,80 +246,23 @@ def test_the_drive_reports_the_torque_the_controller_commands(hil_loop):
     series, status, state, logs = hil_loop
     eff = np.array(series['effort'])
     assert len(eff) > 0.5 * DURATION * DRIVE_RATE, f'joint_states too sparse\n{logs}'
-    assert any(s.level == DiagnosticStatus.OK for s in status), 'the drive never reported OK'
+    assert any(s.level == DiagnosticStatus.OK for s in status.get('fmtej_drive', [])), \
+        'the drive never reported OK'
     assert state == 'inactive'
-
-
-def _law(period):
-    from fmtej_sim.experiment import controller_for
-    from fmtej_sim.scenario import apply_override, load_scenario
-    scenario = load_scenario('case2')
-    for assignment in ('plant=rig', f'control_period={period}'):
-        apply_override(scenario, assignment)
-    scenario.setdefault('controller', {})['filter_cutoff_hz'] = FILTER_HZ
-    params = build_plant(preset_dict('rig'))
-    return controller_for(scenario, 'fmtej', params), params
-
-
-def _lockstep(period, serial_line):
-    """Case 2 with the law every ``period`` s, the plant at 1 kHz; the shoulder through the
-    drive cycle over the emulator's pty (``serial_line``) or read off the plant directly."""
-    import serial
-    from fmtej_controller.faulhaber import DriveCycle, FaulhaberClient, MotorModel
-    from fmtej_controller.trajectories import PAPER_TRAJECTORIES
-    from fmtej_sim.faulhaber_emulator import EmulatedRig, FaulhaberEmulator
-    from fmtej_sim.plant import Plant
-
-    law, params = _law(period)
-    trajectory = PAPER_TRAJECTORIES['case2']()
-    plant = Plant(params, list(Q0))
-    substeps = int(round(period / 1e-3))
-    errors, efforts = [], []
-    emulator = FaulhaberEmulator(baud=115200).start() if serial_line else None
-    try:
-        if serial_line:
-            rig = EmulatedRig(plant, emulator.drive)
-            port = serial.serial_for_url(emulator.path, baudrate=115200, timeout=0.2)
-            cycle = DriveCycle(FaulhaberClient(port), MotorModel(continuous_current=3.5),
-                               joint_offset=Q0[0])
-            cycle.configure()
-            cycle.enable()
-        tau = 0.0
-        for k in range(int(round(DURATION / period))):
-            q, qd = plant.measure()
-            if serial_line:
-                reading = cycle.read()
-                q[0], qd[0] = reading.position, reading.velocity
-                efforts.append((tau, reading.effort))
-            out = law.compute(q, qd, trajectory.sample(k * period))
-            tau = out.tau[0]
-            errors.append((k * period, out.x_des[0] - out.x[0]))
-            if serial_line:
-                cycle.send(tau, reading.motor_rpm)
-            for _ in range(substeps):
-                rig.step(1e-3) if serial_line else plant.step([tau], 1e-3)
-        if serial_line:
-            cycle.disable()
-            assert not emulator.drive.enabled
-            port.close()
-    finally:
-        if emulator is not None:
-            emulator.stop()
-    e = np.array(errors)
-    return float(np.mean(np.abs(e[e[:, 0] >= DURATION - 2.0, 1]))), np.array(efforts)
 
 
 def test_lockstep_loop_through_the_serial_line():
     """The law, the drive cycle over a real pty, the emulated MCDC and its motor, and the
     plant, stepped in lockstep (no ROS timers): the issue's bound against the same law reading
     the plant directly."""
-    ss_direct, _ = _lockstep(1.0 / RATE, serial_line=False)
-    ss_serial, efforts = _lockstep(1.0 / RATE, serial_line=True)
+    ss_direct, _ = lockstep(1.0 / RATE, serial_line=False, duration=DURATION)
+    ss_serial, efforts = lockstep(1.0 / RATE, serial_line=True, duration=DURATION)
     print(f'lockstep steady-state error: through the serial line {ss_serial * 1e3:.3f} mm, '
           f'direct {ss_direct * 1e3:.3f} mm')
     assert ss_serial <= max(2.0 * ss_direct, ss_direct + 0.3e-3), (ss_serial, ss_direct)
     # The torque the drive reports (measured current x kM x N x eta) one cycle after each
     # command is that command (clamped), also while the arm moves: back-EMF compensation.
+    efforts = np.array(efforts)
     wanted = np.clip(efforts[1:, 0], -0.5, 0.5)
     got = efforts[1:, 1]
     err = np.abs(got - wanted)

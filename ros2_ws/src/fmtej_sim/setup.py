@@ -34,6 +34,7 @@ setup(
             'fmtej-analyze = fmtej_sim.analyze:main',
             'fmtej-bench-graph = fmtej_sim.bench_graph:main',
             'fmtej-bench-drive = fmtej_sim.bench_drive:main',
+            'fmtej-study-drive = fmtej_sim.drive_study:main',
         ],
     },
 )

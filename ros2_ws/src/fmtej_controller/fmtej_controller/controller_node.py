@@ -3,7 +3,7 @@
 A thin adapter over :mod:`fmtej_controller.laws`: parameters in, measured joint states in, one
 ``compute()`` per period, the effort command and the law's internals out. It commands zero
 torque, and says why on ``/diagnostics``, whenever it is disabled or a measurement is missing,
-stale or not finite.
+stale or not finite: at once, then every ``HOLD_REPEAT_S`` (20 ms) while that lasts.
 
 Topics (relative names): subscribes ``joint_states`` (the shoulder, from the drive or the
 plant) and ``vision/joint_states`` (the elbow); publishes ``effort_controller/commands``
@@ -36,6 +36,12 @@ from fmtej_controller.trajectories import (Constant, ExponentialStep, PAPER_TRAJ
                                            TaskTrajectory)
 
 # Live-tunable gains and thresholds: (name, LawConfig field, default, low, high, description).
+# While holding (no usable measurement), the zero command is repeated this often (s, steady
+# clock), not at every tick: a timer at 1-2 kHz publishing zeros flooded the plant node it was
+# waiting for (measured: the direct HIL loop stalled at 2 kHz). Well below the drive node's
+# command_timeout_s (0.1 s), so the drive sees the controller's zeros, not its own timeout.
+HOLD_REPEAT_S = 0.02
+
 TUNABLE = (
     ('kp', 'kp', 40.0, 0.0, 1000.0, 'proportional gain kP (N/m), Table 4'),
     ('kd', 'kd', 70.0, 0.0, 1000.0, 'derivative gain kD (N s/m), Table 4'),
@@ -130,6 +136,7 @@ class ControllerNode(Node):
         self._last_step = None       # node-clock time of the last control step (s)
         self._last_sample = None     # stamp of the shoulder sample the last step used (s)
         self._last_tau = None        # the last command computed
+        self._held_at = None         # steady time of the last zero command while holding (s)
         self._pending = None         # a setpoint that came before the first measurement
         self._status = 'starting'
         self._steps = 0
@@ -260,7 +267,10 @@ class ControllerNode(Node):
         """Command zero torque and say why; the next active step starts a fresh dt."""
         self._status = reason + ': commanding zero torque'
         self._last_step = self._last_tau = None
-        self._publish_command([0.0])
+        now = self._steady.now().nanoseconds * 1e-9
+        if self._held_at is None or now - self._held_at >= HOLD_REPEAT_S:
+            self._held_at = now
+            self._publish_command([0.0])
 
     def _step(self):
         now = self._now()
@@ -296,6 +306,7 @@ class ControllerNode(Node):
             return
         self._status = out.status or 'running'
         self._last_sample, self._last_tau = sample, out.tau
+        self._held_at = None
         self._publish_command(out.tau)
         self._timing.latency(now - self._joints['shoulder'][3], now - self._joints['elbow'][3])
         stamp = self.get_clock().now().to_msg()

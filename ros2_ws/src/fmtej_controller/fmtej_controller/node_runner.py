@@ -37,6 +37,20 @@ def make_executor(name, use_sim_time=False):
     raise ValueError(f'executor must be one of {", ".join(EXECUTORS)}, got {name!r}')
 
 
+def diagnostics_message(node, name, message, values, level=None):
+    """A DiagnosticArray stamped now with one status ``name`` (hardware_id ``fmtej``) whose
+    values are ``{key: value}`` (floats printed with 6 significant digits); ``level`` a
+    DiagnosticStatus level, OK by default."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    status = DiagnosticStatus(
+        level=DiagnosticStatus.OK if level is None else level, name=name, hardware_id='fmtej', message=message,
+        values=[KeyValue(key=k, value=f'{v:.6g}' if isinstance(v, float) else str(v))
+                for k, v in values.items()])
+    array = DiagnosticArray(status=[status])
+    array.header.stamp = node.get_clock().now().to_msg()
+    return array
+
+
 def effort_command(node, msg):
     """The torque (N m) of an ``effort_controller/commands`` message, or None after a throttled
     warning when it is not exactly one finite number: what the plant and the drive accept."""

@@ -31,6 +31,7 @@ import time
 import tty
 
 from fmtej_controller.faulhaber import ERROR_REPLIES, RPM_TO_RAD_S
+from fmtej_sim.actuation import ActuationDelays
 
 UNKNOWN, INVALID, NOT_AVAILABLE, OVERTEMPERATURE = ERROR_REPLIES
 FAULTS = ('garbage', 'drop', 'unknown')
@@ -93,6 +94,9 @@ class EmulatedDrive:
         self.motor_rpm = 0.0
         self._home_angle = 0.0
         self.log = deque(maxlen=1000)    # the requests received (text), newest last
+        # From each position answer to the output command (U or V) after it: the delay the
+        # closed loop has on this drive.
+        self.actuation = ActuationDelays()
 
     # --- the command interpreter ------------------------------------------------------------
 
@@ -117,9 +121,12 @@ class EmulatedDrive:
             error = self._COMMANDS[name](self, arg)
             if error:
                 return error
+            if name in ('U', 'V'):
+                self.actuation.command()
             return 'OK' if self.answer_mode == 2 else None
 
     def _pos(self):
+        self.actuation.sample()
         turns = (self.motor_angle - self._home_angle) / (2.0 * math.pi)
         return int(round(turns * self.encoder_counts))
 
@@ -268,9 +275,13 @@ class EmulatedDrive:
                 1.0, dt / m.thermal_time_constant)
             return current * m.torque_constant * m.gear_ratio * m.gear_efficiency
 
-    def set_joint_angle(self, joint_angle):
+    def set_joint_angle(self, joint_angle, joint_rate=None):
+        """The encoder's view of the joint: the angle (rad, from power-up) and, if given, the
+        rate (rad/s) that GN reports, of one instant."""
         with self.lock:
             self.motor_angle = joint_angle * self.motor.gear_ratio
+            if joint_rate is not None:
+                self.motor_rpm = joint_rate * self.motor.gear_ratio / RPM_TO_RAD_S
 
 
 class FaulhaberEmulator:
@@ -440,11 +451,19 @@ class EmulatedRig:
 
     :param plant: a :class:`fmtej_sim.plant.Plant` (shoulder = active joint 0).
     :param drive: the :class:`EmulatedDrive`.
+    :param speed_delay: how old (s, whole steps) the speed that GN reports is against the
+        position POS reports: 0, both of the end of the last step. A real drive filters its
+        speed reading by an amount its manual does not give; ``fmtej-study-drive
+        --speed-delay-ms`` shows what a delay costs the loop (docs/drive.md).
     """
 
-    def __init__(self, plant, drive):
+    def __init__(self, plant, drive, speed_delay=0.0):
+        if not (math.isfinite(speed_delay) and speed_delay >= 0.0):
+            raise ValueError(f'speed_delay must be >= 0 s, got {speed_delay!r}')
         self.plant, self.drive = plant, drive
         self._offset = plant.q[0]
+        self.speed_delay = float(speed_delay)
+        self._rates = deque([plant.qd[0]], maxlen=1)
         drive.set_joint_angle(0.0)      # the encoder counts from the power-up position
         self.torque = 0.0
 
@@ -454,8 +473,13 @@ class EmulatedRig:
         return self._offset
 
     def step(self, dt):
-        """Advance dt seconds: motor torque from the drive, plant step, encoder update."""
+        """Advance dt seconds: motor torque from the drive, plant step, encoder update (POS
+        and GN of the end of the step, GN ``speed_delay`` older)."""
+        lag = int(round(self.speed_delay / dt))
+        if self._rates.maxlen != lag + 1:
+            self._rates = deque(self._rates, maxlen=lag + 1)
         self.torque = self.drive.electrical_step(self.plant.qd[0], dt)
         applied = self.plant.step([self.torque], dt)
-        self.drive.set_joint_angle(self.plant.q[0] - self._offset)
+        self._rates.append(self.plant.qd[0])
+        self.drive.set_joint_angle(self.plant.q[0] - self._offset, self._rates[0])
         return applied

@@ -9,6 +9,9 @@ see it, at ``shoulder_rate_hz``), ``vision/joint_states`` (the elbow at ``elbow_
 not the result; the other nodes then run with ``use_sim_time``.
 
 Subscribes ``effort_controller/commands`` (std_msgs/Float64MultiArray, [shoulder torque N m]).
+Once a second (wall clock) ``/diagnostics`` carries ``fmtej_plant``: steps and commands so far,
+and the loop's actuation delay, from each shoulder sample published to the next command
+received (:mod:`fmtej_sim.actuation`).
 
 The plant is a preset of :mod:`fmtej_sim.presets` (``preset``) with ``plant_overrides``, a YAML
 mapping of PlantParams fields in the scenario-file format (``{viscous: [0.0, 0.01], arm:
@@ -17,6 +20,7 @@ mapping of PlantParams fields in the scenario-file format (``{viscous: [0.0, 0.0
 
 from collections import deque
 
+from diagnostic_msgs.msg import DiagnosticArray
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
@@ -28,7 +32,8 @@ from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Float64MultiArray
 import yaml
 
-from fmtej_controller.node_runner import effort_command, run_node
+from fmtej_controller.node_runner import diagnostics_message, effort_command, run_node
+from fmtej_sim.actuation import ActuationDelays, delay_summary
 from fmtej_sim.camera import Camera, camera_params, image_fields
 from fmtej_sim.plant import Plant
 from fmtej_sim.presets import build_plant, preset_names
@@ -123,6 +128,7 @@ class PlantNode(Node):
         self._sim_time = bool(gp('sim_time').value)
         self._command = [0.0]
         self._commands_received = 0
+        self._actuation = ActuationDelays()
         self._waiting_for = int(gp('wait_for_subscribers').value)
         self._stop_after = float(gp('stop_after_s').value)
         self._shoulder_every = self._every(gp('shoulder_rate_hz').value)
@@ -157,6 +163,9 @@ class PlantNode(Node):
         # The wall clock drives the simulation even when this node's own clock is sim time.
         self._timer = self.create_timer(period, self._step,
                                         clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', reliable)
+        self.create_timer(1.0, self._publish_diagnostics,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f'plant {preset}: {1.0 / self._dt:g} Hz, '
                                f'{"sim time" if self._sim_time else "real time"}')
 
@@ -166,6 +175,13 @@ class PlantNode(Node):
             return
         self._command = [tau]
         self._commands_received += 1
+        self._actuation.command()
+
+    def _publish_diagnostics(self):
+        self._diag_pub.publish(diagnostics_message(
+            self, 'fmtej_plant', 'running' if self._waiting_for <= 0 else 'waiting for the graph',
+            {'steps': self._steps, 'commands': self._commands_received,
+             **delay_summary(self._actuation.take())}))
 
     def _stamp(self):
         if self._sim_time:
@@ -206,6 +222,7 @@ class PlantNode(Node):
         self._steps += 1
         if self._steps % self._shoulder_every == 0:
             self._shoulder_pub.publish(shoulder)
+            self._actuation.sample()
         if self._publish_elbow and self._steps % self._elbow_every == 0:
             elbow = JointState(name=['elbow'], position=[q[1]], velocity=[qd[1]])
             elbow.header.stamp = stamp          # the sample's time, published later

@@ -7,7 +7,9 @@ or the pty path this node logs and publishes on ``rig_emulator/port``, std_msgs/
 transient local). Publishes the elbow on ``vision/joint_states`` (as the plant node does, until
 the vision node takes over) and the true state on ``sim/ground_truth``; it does not publish
 ``joint_states``: the drive node does, from the encoder counts the emulator reports. Real time
-only: the serial line is.
+only: the serial line is. Once a second ``/diagnostics`` carries the emulated drive's
+actuation delay (``fmtej_rig_emulator``: from each position answer to the next output command,
+p50/p90/max, :mod:`fmtej_sim.actuation`).
 """
 
 import sys
@@ -15,12 +17,14 @@ import sys
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.qos import (DurabilityPolicy, qos_profile_sensor_data, QoSProfile,
                        ReliabilityPolicy)
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from fmtej_controller.node_runner import run_node
+from fmtej_controller.node_runner import diagnostics_message, run_node
+from fmtej_sim.actuation import delay_summary
 from fmtej_sim.faulhaber_emulator import (EmulatedDrive, EmulatedRig, FaulhaberEmulator,
                                           MotorParams)
 from fmtej_sim.plant import Plant
@@ -57,6 +61,10 @@ class RigEmulatorNode(Node):
             integer_range=[IntegerRange(from_value=600, to_value=115200, step=0)]))
         self.declare_parameter('answer_latency_s', 2e-4, ParameterDescriptor(
             description='emulated drive processing time per request (s)', **ro))
+        self.declare_parameter('speed_delay_s', 0.0, ParameterDescriptor(
+            description='GN reports the speed this much older than POS\'s position (s; '
+                        'a real drive\'s speed filter, unknown: docs/drive.md)', **ro,
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=0.1)]))
         self.declare_parameter('link_path', '', ParameterDescriptor(
             description='if set, a symlink to the pty at this path', **ro))
         defaults = MotorParams()
@@ -71,7 +79,7 @@ class RigEmulatorNode(Node):
         self._plant = Plant(params, list(gp('initial_q').value), seed=int(gp('seed').value))
         motor = MotorParams(**{field: gp(name).value for name, field in MOTOR})
         self._drive = EmulatedDrive(motor)
-        self._rig = EmulatedRig(self._plant, self._drive)
+        self._rig = EmulatedRig(self._plant, self._drive, float(gp('speed_delay_s').value))
         self._emulator = FaulhaberEmulator(self._drive, baud=int(gp('baud').value),
                                            answer_latency=float(gp('answer_latency_s').value),
                                            link_path=gp('link_path').value or None).start()
@@ -86,6 +94,8 @@ class RigEmulatorNode(Node):
             String(data=self._emulator.path))
         self._timer = self.create_timer(self._dt, self._step,
                                         clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', reliable)
+        self.create_timer(1.0, self._publish_diagnostics)
         self.get_logger().info(f'emulated drive on {self._emulator.path} (pty '
                                f'{self._emulator.slave_name}) at {gp("baud").value} baud; '
                                f'joint_offset_rad:={self._rig.joint_offset!r}')
@@ -100,6 +110,14 @@ class RigEmulatorNode(Node):
         for msg, pub in ((elbow, self._elbow_pub), (truth, self._truth_pub)):
             msg.header.stamp = stamp
             pub.publish(msg)
+
+    def _publish_diagnostics(self):
+        """The drive's actuation delay over the last second (position answer to U or V)."""
+        self._diag_pub.publish(diagnostics_message(
+            self, 'fmtej_rig_emulator', 'emulated drive ' +
+            ('enabled' if self._drive.enabled else 'disabled'),
+            {'requests': self._emulator.requests,
+             **delay_summary(self._drive.actuation.take())}))
 
     def destroy_node(self):
         self._emulator.stop()
