@@ -22,7 +22,7 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 
-from fmtej_controller.controller_node import ControllerNode  # noqa: E402
+from fmtej_controller.controller_node import ControllerNode, step_dt  # noqa: E402
 from fmtej_sim.plant import Plant  # noqa: E402
 from fmtej_sim.presets import build_plant, preset_dict  # noqa: E402
 
@@ -152,3 +152,12 @@ def test_stale_measurement_makes_the_node_command_zero(graph):
     time.sleep(0.7)                       # beyond stale_timeout_s = 0.5
     assert next_command(graph) == [0.0]
     assert 'stale' in graph['node']._status
+
+
+def test_a_step_on_a_fresh_sample_integrates_over_the_time_between_the_samples():
+    # Samples 10 ms apart picked up by 1 kHz ticks 11 ms apart: the law differences the two
+    # samples, so its dt is theirs; without samples (every tick steps) the elapsed time; the
+    # first step after a start or a hold, the nominal period.
+    assert step_dt(1e-3, 5.011, 5.000, sample=4.9905, last_sample=4.9805) == pytest.approx(0.01)
+    assert step_dt(1e-3, 5.011, 5.000) == pytest.approx(0.011)
+    assert step_dt(1e-3, 5.011, None, sample=4.9905, last_sample=4.9805) == 1e-3

@@ -28,6 +28,8 @@ from fmtej_sim.presets import build_plant, preset_dict  # noqa: E402
 class ScriptedPort:
     """Answers each write with the next scripted reply (None: nothing, a read timeout)."""
 
+    timeout = 0.001                     # the read timeout settle() waits out
+
     def __init__(self, replies, fail=False):
         self.replies = list(replies)
         self.written = []
@@ -271,6 +273,25 @@ def test_one_dropped_reply_is_recovered_two_are_a_timeout(link):
     with pytest.raises(DriveTimeout):
         client.command('DI')
     assert not emulator.drive.enabled             # executed, only its answers were lost
+
+
+@pytest.mark.parametrize('pipeline', [True, False])
+def test_answers_that_come_after_the_timeout_are_not_taken_for_later_ones(link, pipeline):
+    """A drive that stalls past the read timeout (0.05 s) answers late; the late answers must
+    not become the answers to the next requests (each value below is distinct, so a shift by
+    one request would show), and the next command still reads its own OK."""
+    emulator, _, client = link
+    client.command('ANSW', 2)
+    d = emulator.drive
+    d.motor_angle = 2 * math.pi * 777 / d.encoder_counts    # POS 777
+    d.motor_rpm, d.current = -55.0, 0.333                    # GN -55, GRC 333
+    emulator.stall_s = 0.08
+    emulator.inject('stall')
+    assert client.query_many(['GRC', 'GN', 'POS'], pipeline) == [333, -55, 777]
+    assert client.stats.retries == 1
+    client.command('EN')
+    assert d.enabled
+    assert client.query_many(['POS', 'GN'], pipeline) == [777, -55]
 
 
 def test_an_injected_unknown_command_is_an_error_reply(link):

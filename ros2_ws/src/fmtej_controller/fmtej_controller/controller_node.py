@@ -291,12 +291,10 @@ class ControllerNode(Node):
         sample = self._joints['shoulder'][3]
         if self._fresh_only and self._last_tau is not None and sample == self._last_sample:
             return                   # no new sample: the plant or drive holds the last command
-        # The elapsed time, not the nominal period: a timer that drops a tick (sim time on a
-        # busy machine does) must still integrate over the time that passed. A gap is bounded
-        # by the stale timeout, beyond which the step above holds instead.
-        dt = self._period if self._last_step is None else now - self._last_step
+        dt = step_dt(self._period, now, self._last_step, sample if self._fresh_only else None,
+                     self._last_sample)
         if not dt > 0.0:
-            return                   # two callbacks at one clock instant: nothing to do
+            return                   # two callbacks at one instant, or samples out of order
         self._last_step = now
         ref = self._trajectory.sample(now - self._start)
         try:
@@ -343,6 +341,24 @@ class ControllerNode(Node):
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()
         self._diag_pub.publish(array)
+
+
+def step_dt(period, now, last_step, sample=None, last_sample=None):
+    """The dt (s) a control step integrates over.
+
+    The elapsed time, not the nominal period: a timer that drops a tick (sim time on a busy
+    machine does) must still integrate over the time that passed; a gap is bounded by the
+    stale timeout, beyond which the node holds instead. Stepping once per fresh sample
+    (``sample``, its stamp), it is the time between the two samples the law differences: the
+    timer's tick adds up to one period of jitter to the elapsed time (9 to 11 ms between 10 ms
+    samples at 1 kHz), the stamps do not. The first step after a start or a hold
+    (``last_step`` None) takes the nominal period.
+    """
+    if last_step is None:
+        return period
+    if sample is not None and last_sample is not None:
+        return sample - last_sample
+    return now - last_step
 
 
 class TimingStats:

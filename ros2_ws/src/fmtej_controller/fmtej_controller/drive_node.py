@@ -318,9 +318,15 @@ class DriveNode(LifecycleNode):
         self._sent = True
 
     def _exchange(self, action):
-        """Run serial I/O; a drive failure takes the node to ErrorProcessing."""
+        """Run serial I/O; a drive failure takes the node to ErrorProcessing. A retried
+        exchange is logged (the line settled, the request went again)."""
+        stats = self._cycle.client.stats
+        retries = stats.retries
         try:
             action()
+            if stats.retries > retries:
+                self.get_logger().warn(f'reply timeout: the line settled and the request was '
+                                       f'repeated ({stats.retries} retries since configure)')
             return True
         except FaulhaberError as exc:
             self._fault = str(exc)

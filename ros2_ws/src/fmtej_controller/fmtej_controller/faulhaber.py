@@ -12,7 +12,9 @@ line, a pipelined batch of queries whose replies come back in order, :meth:`quer
 
 The client works over any pyserial-like object: ``write(bytes)``, ``read_until(b'\\r\\n')``
 (returning what arrived before the port's read timeout), ``reset_input_buffer()``. A reply that
-does not arrive within the timeout is asked for once more; a second timeout raises
+does not arrive within the timeout is asked for once more, once the line has been quiet for a
+read timeout (:meth:`FaulhaberClient.settle`: the late answers of a stalled drive would
+otherwise be read as the answers to the next requests); a second timeout raises
 :class:`DriveTimeout`. Port failures (pyserial's ``SerialException`` is an ``OSError``) raise
 :class:`DrivePortError`.
 
@@ -185,7 +187,7 @@ class FaulhaberClient:
         for attempt in range(self.retries + 1):
             if attempt:
                 self.stats.retries += 1
-                self._io(self.port.reset_input_buffer)
+                self.settle()
             t0 = time.monotonic()
             self._io(self.port.write, request)
             reply = self._read_reply()
@@ -201,6 +203,21 @@ class FaulhaberClient:
         raise DriveTimeout(f'no reply to {request.decode("ascii").strip()!r} after '
                            f'{self.retries + 1} attempts; check the baud rate, the cable and '
                            f'that the drive is powered')
+
+    def settle(self, rounds=3):
+        """After a timeout: wait until no byte has come for one read timeout of the port,
+        dropping what comes (the late answers of the timed-out requests), at most ``rounds``
+        timeouts long. Without it a drive that stalled past the timeout and then answered
+        shifted every later answer by one request (measured in the HIL test: U read a GN
+        number and the node faulted)."""
+        wait = getattr(self.port, 'timeout', None) or 0.05
+        self._io(self.port.reset_input_buffer)
+        for _ in range(rounds):
+            time.sleep(wait)
+            if not self._io(getattr, self.port, 'in_waiting', 0):
+                return
+            self.stats.stale += 1
+            self._io(self.port.reset_input_buffer)
 
     def discard_stale(self):
         """Drop bytes waiting before a request: a reply that came after its timeout would
@@ -263,7 +280,7 @@ class FaulhaberClient:
                 continue
             if reply is None:
                 self.stats.retries += 1
-                self._io(self.port.reset_input_buffer)
+                self.settle()
                 return [self.query(n) for n in names]
             replies.append(reply)
         rtt = time.monotonic() - t0

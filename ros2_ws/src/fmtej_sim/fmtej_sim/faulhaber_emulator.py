@@ -34,7 +34,7 @@ from fmtej_controller.faulhaber import ERROR_REPLIES, RPM_TO_RAD_S
 from fmtej_sim.actuation import ActuationDelays
 
 UNKNOWN, INVALID, NOT_AVAILABLE, OVERTEMPERATURE = ERROR_REPLIES
-FAULTS = ('garbage', 'drop', 'unknown')
+FAULTS = ('garbage', 'drop', 'unknown', 'stall')
 BAUD_RATES = (600, 1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200)
 _LINE = re.compile(r'^(\d*)([A-Z]+)(-?\d+)?$')
 
@@ -299,6 +299,7 @@ class FaulhaberEmulator:
         self.drive = drive or EmulatedDrive()
         self.baud = baud
         self.answer_latency = answer_latency
+        self.stall_s = 0.2              # how long an injected ``stall`` holds the answer (s)
         self.link_path = link_path
         self._faults = deque()
         self._fault_lock = threading.Lock()
@@ -366,7 +367,9 @@ class FaulhaberEmulator:
     def inject(self, fault, count=1):
         """Apply ``fault`` to the next ``count`` requests: ``garbage`` (noise bytes before the
         answer), ``drop`` (the request is executed, its answer lost), ``unknown`` (answered
-        ``Unknown command``, not executed)."""
+        ``Unknown command``, not executed), ``stall`` (the drive stops for ``stall_s`` before
+        the answer, and the requests behind it wait: late answers, as from a busy drive or a
+        buffering USB adapter)."""
         if fault not in FAULTS:
             raise ValueError(f'fault must be one of {FAULTS}, got {fault!r}')
         with self._fault_lock:
@@ -421,6 +424,8 @@ class FaulhaberEmulator:
         out = reply.encode('ascii') + b'\r\n'
         if fault == 'garbage':
             out = b'\x9f\x00#\xfe' + out
+        if fault == 'stall':
+            time.sleep(self.stall_s)
         start = time.monotonic() + self.answer_latency
         self._paced_write(master, out, start)
 
