@@ -2,12 +2,15 @@
 # Re-runs every fmtej-experiment study quoted in docs/control-laws.md and docs/plant.md and
 # prints its per-controller lines (steady-state error, RMS, overshoot, min |Ja~|).
 #
-#   bash scripts/studies.sh [ambiguities|readings|integration|damping|camera|all]   (default: all)
+#   bash scripts/studies.sh [ambiguities|readings|integration|damping|camera|drive|all]
+#   (default: all)
 #
 # Bootstraps like scripts/main.sh; results go to results/studies/<name>/. `camera` (docs/
 # vision.md) runs the ROS graph through the camera and the vision node (fmtej-graph --vision)
 # on case 1, at 30 and 120 fps with 0 and 30 ms latency, and against the true elbow; about
-# 4 minutes.
+# 4 minutes. `drive` (docs/drive.md) is fmtej-study-drive: case 2 in lockstep through the
+# emulated serial drive against the plant read directly, with and without a reading-to-command
+# delay and a GN older than POS; about 9 minutes (the serial line runs in real time).
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd -P)
 cd "$root"
@@ -69,6 +72,10 @@ exec bash scripts/isolate.sh bash -c '
           --camera exposure_s=0.002
       done
     done
+  fi
+  if [ "$which" = all ] || [ "$which" = drive ]; then
+    echo "== fmtej-study-drive"
+    fmtej_run fmtej_sim fmtej-study-drive
   fi
   if [ "$which" = all ] || [ "$which" = damping ]; then
     for b in 0.0 0.005 0.02; do

@@ -35,13 +35,13 @@ from fmtej_controller.node_runner import run_node
 from fmtej_controller.trajectories import (Constant, ExponentialStep, PAPER_TRAJECTORIES,
                                            TaskTrajectory)
 
-# Live-tunable gains and thresholds: (name, LawConfig field, default, low, high, description).
 # While holding (no usable measurement), the zero command is repeated this often (s, steady
 # clock), not at every tick: a timer at 1-2 kHz publishing zeros flooded the plant node it was
 # waiting for (measured: the direct HIL loop stalled at 2 kHz). Well below the drive node's
 # command_timeout_s (0.1 s), so the drive sees the controller's zeros, not its own timeout.
 HOLD_REPEAT_S = 0.02
 
+# Live-tunable gains and thresholds: (name, LawConfig field, default, low, high, description).
 TUNABLE = (
     ('kp', 'kp', 40.0, 0.0, 1000.0, 'proportional gain kP (N/m), Table 4'),
     ('kd', 'kd', 70.0, 0.0, 1000.0, 'derivative gain kD (N s/m), Table 4'),

@@ -300,6 +300,7 @@ class FaulhaberEmulator:
         self.baud = baud
         self.answer_latency = answer_latency
         self.stall_s = 0.2              # how long an injected ``stall`` holds the answer (s)
+        self.max_lateness = 0.0         # the latest a request was taken up after its due time (s)
         self.link_path = link_path
         self._faults = deque()
         self._fault_lock = threading.Lock()
@@ -406,7 +407,11 @@ class FaulhaberEmulator:
             while b'\r' in buf:
                 raw, buf = buf.split(b'\r', 1)
                 # The request's last byte arrives len+1 byte times after its first.
-                self._sleep_until(first + (len(raw) + 1) * self.byte_time)
+                due = first + (len(raw) + 1) * self.byte_time
+                self._sleep_until(due)
+                # How late the answer starts against its due time: the serving thread's own
+                # stalls (the GIL, the scheduler), reported on the rig emulator's /diagnostics.
+                self.max_lateness = max(self.max_lateness, time.monotonic() - due)
                 first = time.monotonic() if buf else None
                 self._answer(master, raw)
 

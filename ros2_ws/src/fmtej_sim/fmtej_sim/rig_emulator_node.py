@@ -117,6 +117,7 @@ class RigEmulatorNode(Node):
             self, 'fmtej_rig_emulator', 'emulated drive ' +
             ('enabled' if self._drive.enabled else 'disabled'),
             {'requests': self._emulator.requests,
+             'max_lateness_ms': 1e3 * self._emulator.max_lateness,
              **delay_summary(self._drive.actuation.take())}))
 
     def destroy_node(self):
