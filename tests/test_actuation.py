@@ -1,4 +1,5 @@
-"""The sample-to-command delay the plant node and the emulated drive report (fmtej_sim.actuation)."""
+"""The sample-to-command delay the plant node and the emulated drive report
+(fmtej_sim.actuation)."""
 
 import pytest
 

@@ -43,7 +43,8 @@ def diagnostics_message(node, name, message, values, level=None):
     DiagnosticStatus level, OK by default."""
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     status = DiagnosticStatus(
-        level=DiagnosticStatus.OK if level is None else level, name=name, hardware_id='fmtej', message=message,
+        level=DiagnosticStatus.OK if level is None else level, name=name, hardware_id='fmtej',
+        message=message,
         values=[KeyValue(key=k, value=f'{v:.6g}' if isinstance(v, float) else str(v))
                 for k, v in values.items()])
     array = DiagnosticArray(status=[status])

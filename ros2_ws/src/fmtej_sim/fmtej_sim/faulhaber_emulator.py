@@ -409,8 +409,8 @@ class FaulhaberEmulator:
                 # The request's last byte arrives len+1 byte times after its first.
                 due = first + (len(raw) + 1) * self.byte_time
                 self._sleep_until(due)
-                # How late the answer starts against its due time: the serving thread's own
-                # stalls (the GIL, the scheduler), reported on the rig emulator's /diagnostics.
+                # How late the request is taken up against its last byte: the answers queued
+                # before it, and the serving thread's own stalls (the GIL, the scheduler).
                 self.max_lateness = max(self.max_lateness, time.monotonic() - due)
                 first = time.monotonic() if buf else None
                 self._answer(master, raw)

@@ -9,15 +9,17 @@ the vision node takes over) and the true state on ``sim/ground_truth``; it does 
 ``joint_states``: the drive node does, from the encoder counts the emulator reports. Real time
 only: the serial line is. Once a second ``/diagnostics`` carries the emulated drive's
 actuation delay (``fmtej_rig_emulator``: from each position answer to the next output command,
-p50/p90/max, :mod:`fmtej_sim.actuation`).
+p50/p90/max, :mod:`fmtej_sim.actuation`) and ``max_lateness_ms``, the most a request waited
+past the arrival of its last byte (the answers queued before it, and the serving thread's
+stalls).
 """
 
 import sys
 
+from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.qos import (DurabilityPolicy, qos_profile_sensor_data, QoSProfile,
                        ReliabilityPolicy)
 from sensor_msgs.msg import JointState
