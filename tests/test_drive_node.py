@@ -170,6 +170,35 @@ def test_one_dropped_reply_is_retried_and_the_node_stays_active(harness):
     assert h.node._cycle.client.stats.retries == 1
 
 
+@pytest.mark.parametrize('pipeline', [False, True])
+def test_a_stalled_drive_is_settled_and_retried_and_its_late_answers_are_not_misread(
+        tmp_path, pipeline):
+    # The drive stalls for 1.6 reply timeouts: the read times out, the late answers come
+    # while the line settles, the retry reads fresh ones. The node stays active and what it
+    # publishes afterwards is the drive's position (a shift by one answer would publish a
+    # speed or a current as the angle) and its commands are still accepted.
+    h = Harness(tmp_path, pipeline_queries=pipeline)
+    d = h.drive
+    try:
+        h.node.trigger_configure()
+        h.node.trigger_activate()
+        h.spin_until(lambda: d.u_value == _u_for(TAU), 5.0, command=TAU)
+        d.motor_angle = 2 * math.pi * 0.25 * 14            # a quarter turn of the joint
+        h.emulator.stall_s = 0.08
+        h.emulator.inject('stall')
+        h.spin(0.5, command=TAU)
+        assert h.state == 'active' and d.enabled
+        assert h.node._cycle.client.stats.retries == 1
+        mark = len(h.joints)
+        h.spin(0.2, command=2 * TAU)
+        assert len(h.joints) > mark + 5
+        assert all(m.position[0] == pytest.approx(-0.68 + 2 * math.pi * 0.25, abs=1e-3)
+                   for m in h.joints[mark:])
+        assert d.u_value == _u_for(2 * TAU)
+    finally:
+        h.close()
+
+
 FAULTS = ['garbage', 'unknown', 'drop_twice', 'overtemperature', 'vanish']
 
 

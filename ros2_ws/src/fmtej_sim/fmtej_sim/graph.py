@@ -139,14 +139,22 @@ def stop_process(proc, sig=signal.SIGINT, timeout=15.0):
     return proc.stdout.read() if proc.stdout is not None else ''
 
 
+# After the plant has ended: time for the controller's last steps to reach the recorder. A
+# controller that lags the plant on a busy machine still has them in hand when the plant exits
+# (measured: a bag 74 ms of sim time short of case 1's 20 s when the recorder was stopped at
+# once). Below the controller's watchdog_timeout_s (0.5 s), so no watchdog zeros are recorded.
+DRAIN_S = 0.3
+
+
 def run_graph(scenario, controller, out, control_rate_hz=500.0, time_scale=0.5, log=print,
               camera=None):
     """Start plant, controller and recorder; stop at the duration; return the bag path.
 
     The plant holds at t = 0 until the controller and the recorder have matched its
-    joint_states, and ends itself at the scenario's duration (``stop_after_s``); then the
-    recorder is stopped first (it drains what was delivered and closes the bag) and the
-    controller after it. Nothing here spins a ROS node, so the graph keeps the CPU.
+    joint_states, and ends itself at the scenario's duration (``stop_after_s``); then, after
+    ``DRAIN_S`` for the controller's last steps to reach the recorder, the recorder is
+    stopped first (it drains what was delivered and closes the bag) and the controller after
+    it. Nothing here spins a ROS node, so the graph keeps the CPU.
     ``camera``: see :func:`graph_parameters`; the vision node then runs as well.
     """
     out = Path(out)
@@ -182,6 +190,7 @@ def run_graph(scenario, controller, out, control_rate_hz=500.0, time_scale=0.5, 
         if procs['plant'].returncode != 0:
             raise RuntimeError(f'plant node exited ({procs["plant"].returncode}); see '
                                f'{out / "plant.log"}')
+        time.sleep(DRAIN_S)
     finally:
         for name in ('recorder', 'controller', 'vision', 'plant'):
             if name in procs:
