@@ -205,7 +205,7 @@ def _retries(status):
 @pytest.fixture(scope='module')
 def hil_loop(tmp_path_factory):
     """RUNS runs of the HIL loop. A run in which the line stalled past the reply timeout
-    (the drive retried: seen once in about 30 runs on the loaded 2-core machine) measures
+    (the drive retried: three times in about 35 runs on this 2-core machine) measures
     the recovery from that stall, not the loop's steady state: it is reported and replaced by
     one more run, once. The recovery itself is tested in test_faulhaber.py (the 'stall'
     fault) and test_drive_node.py."""
