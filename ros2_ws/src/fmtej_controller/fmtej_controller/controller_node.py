@@ -16,7 +16,7 @@ Services: ``~/enable`` (std_srvs/SetBool), ``~/reset_integrator`` (std_srvs/Trig
 from collections import deque
 import math
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PointStamped
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
@@ -31,7 +31,7 @@ import numpy as np
 from fmtej_controller.arm import PlanarArm, task_position
 from fmtej_controller.laws import (ControlConfigError, INTERNAL_NAMES, LAW_NAMES, law_config,
                                    MeasurementError, TaskSpaceController)
-from fmtej_controller.node_runner import run_node
+from fmtej_controller.node_runner import diagnostics_message, run_node
 from fmtej_controller.trajectories import (Constant, ExponentialStep, PAPER_TRAJECTORIES,
                                            TaskTrajectory)
 
@@ -331,16 +331,11 @@ class ControllerNode(Node):
 
     def _publish_diagnostics(self):
         ok = self._status in ('running',)
-        status = DiagnosticStatus(
-            level=DiagnosticStatus.OK if ok else DiagnosticStatus.WARN,
-            name='fmtej_controller', hardware_id='fmtej', message=self._status,
-            values=[KeyValue(key='controller', value=self.get_parameter('controller').value),
-                    KeyValue(key='steps', value=str(self._steps)),
-                    *(KeyValue(key=k, value=f'{v:.6g}')
-                      for k, v in self._timing.summary(1.0 / self._period).items())])
-        array = DiagnosticArray(status=[status])
-        array.header.stamp = self.get_clock().now().to_msg()
-        self._diag_pub.publish(array)
+        self._diag_pub.publish(diagnostics_message(
+            self, 'fmtej_controller', self._status,
+            {'controller': self.get_parameter('controller').value, 'steps': self._steps,
+             **self._timing.summary(1.0 / self._period)},
+            DiagnosticStatus.OK if ok else DiagnosticStatus.WARN))
 
 
 def step_dt(period, now, last_step, sample=None, last_sample=None):
