@@ -266,3 +266,23 @@ def test_use_sim_time_cannot_be_changed_on_a_running_controller(graph):
     result = graph['node'].set_parameters([Parameter('use_sim_time', value=True)])[0]
     assert not result.successful and 'use_sim_time' in result.reason
     assert graph['node'].get_parameter('use_sim_time').value is False
+
+
+def test_the_latency_figures_count_from_the_sample_stamp_and_split_off_its_arrival(graph):
+    """Samples stamped 20 ms before they are sent: the arrival figure is those 20 ms plus the
+    transport, and the sample-to-command latency adds the law's step and the publication."""
+    node, peer = graph['node'], graph['peer']
+    for _ in range(40):
+        stamp_ns = peer.get_clock().now().nanoseconds - 20_000_000
+        for pub, name, q in ((graph['shoulder'], 'shoulder', -0.68), (graph['elbow'], 'elbow',
+                                                                       1.57)):
+            msg = JointState(name=[name], position=[q], velocity=[0.0])
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+            pub.publish(msg)
+        next_command(graph)
+        time.sleep(0.005)
+    figures = node._timing.summary(200.0)
+    arrival = figures['shoulder_arrival_latency_p50_ms']
+    assert 20.0 <= arrival < 70.0, figures
+    assert figures['shoulder_latency_p50_ms'] > arrival, figures
+    assert figures['shoulder_arrival_latency_p99_ms'] >= arrival, figures

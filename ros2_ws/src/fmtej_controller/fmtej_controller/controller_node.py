@@ -515,7 +515,8 @@ class ControllerNode(Node):
         # Measured to the command's publication, the law's step and the publication included
         # (until issue #13's last session it was taken at the tick's start, without them).
         sent = self._now()
-        self._timing.latency(sent - self._joints['shoulder'][3], sent - self._joints['elbow'][3])
+        shoulder, elbow = self._joints['shoulder'], self._joints['elbow']
+        self._timing.latency(sent - shoulder[3], sent - elbow[3], shoulder[2] - shoulder[3])
         if self._legacy:
             stamp = self.get_clock().now().to_msg()
             for pub, value in ((self._ref_pub, out.x_des[0]), (self._ee_pub, out.x[0])):
@@ -599,20 +600,26 @@ class TimingStats:
 
     Times are on the node's clock (sim time when ``use_sim_time``), over the last ``window``
     steps. Latency is the command's publication time minus the header stamp of the newest
-    shoulder and elbow measurements it used (what the sensor saw to what the motor is told).
+    shoulder and elbow measurements it used (what the sensor saw to what the motor is told);
+    the shoulder's arrival is the part of it before this node had the sample (its stamp to
+    the start of its callback: the publisher's publish, transport and this executor's wake).
     """
 
     def __init__(self, window=2000):
         self._ticks = deque(maxlen=window + 1)
         self._shoulder = deque(maxlen=window)
         self._elbow = deque(maxlen=window)
+        self._arrival = deque(maxlen=window)
 
     def tick(self, now):
         self._ticks.append(now)
 
-    def latency(self, shoulder, elbow):
+    def latency(self, shoulder, elbow, arrival):
+        """One command's latencies (s): from the shoulder and elbow stamps it used, and the
+        shoulder sample's arrival."""
         self._shoulder.append(shoulder)
         self._elbow.append(elbow)
+        self._arrival.append(arrival)
 
     def summary(self, nominal_hz):
         """{key: value} for /diagnostics: rate (Hz), period std/p99/max and latencies (ms)."""
@@ -623,7 +630,8 @@ class TimingStats:
                        period_std_ms=1e3 * periods.std(),
                        period_p99_ms=1e3 * np.percentile(periods, 99),
                        period_max_ms=1e3 * periods.max())
-        for name, samples in (('shoulder', self._shoulder), ('elbow', self._elbow)):
+        for name, samples in (('shoulder', self._shoulder), ('elbow', self._elbow),
+                              ('shoulder_arrival', self._arrival)):
             if samples:
                 p50, p99 = np.percentile(np.asarray(samples), [50, 99])
                 out[f'{name}_latency_p50_ms'] = 1e3 * p50

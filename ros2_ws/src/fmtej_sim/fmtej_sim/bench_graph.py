@@ -1,30 +1,37 @@
 """``fmtej-bench-graph``: does the controller node hold its rate, and with what latency?
 
-For each executor, trigger and control rate it starts the plant node in real time (1 kHz, rig
-arm, the ideal loop: a shoulder and an elbow sample every millisecond, no modelled latency, so
-what is measured is the node's own) and the controller node as processes, lets them run, and
-reads the controller's own timing figures from its last ``/diagnostics`` message
-(:class:`fmtej_controller.controller_node.TimingStats`) beside the plant's own step rate
-(from its ``/diagnostics`` step counts: with ``trigger: sample`` the controller cannot step
-faster than the samples come): the achieved rate of its control ticks, the period's std, p99
-and max, and the sample-to-command latency (command publication minus the shoulder sample's
-stamp) p50 and p99, beside issue #13's targets (rate >= 990 Hz, p50 <= 0.3 ms, p99 <= 1 ms at
-1 kHz). ``trigger``: ``timer`` steps on the control timer, ``sample`` in the shoulder sample's
-callback. ``--realtime-priority N`` runs both nodes under SCHED_FIFO (``chrt -f N``), as a
+For each controller, executor, trigger and control rate it starts the plant node in real time
+(1 kHz, rig arm, the ideal loop: a shoulder and an elbow sample every millisecond, no modelled
+latency, so what is measured is the node's own) and the controller node as processes, lets
+them run, and reads the controller's own timing figures from its last ``/diagnostics`` message
+(:class:`fmtej_controller.controller_node.TimingStats`) beside the plant's own step rate (from
+its ``/diagnostics`` step counts: with ``trigger: sample`` the controller cannot step faster
+than the samples come): the achieved rate of its control ticks, the period's std, p99 and max,
+and the sample-to-command latency (command publication minus the shoulder sample's stamp) p50
+and p99, with the part of it before the controller had the sample (the shoulder sample's
+arrival, stamp to callback: the plant's publish, the transport and the executor's wake, which
+the controller cannot shorten), beside issue #13's targets (rate >= 990 Hz, p50 <= 0.3 ms,
+p99 <= 1 ms at 1 kHz). ``trigger``: ``timer`` steps on the control timer, ``sample`` in the
+shoulder sample's callback. ``--controllers`` picks the laws (default: the node's
+``fmtej_rig``, whose observer integrates the arm model at every step, and the paper's
+``fmtej``). ``--realtime-priority N`` runs both nodes under SCHED_FIFO (``chrt -f N``), as a
 rig's control loop runs. Real time, not sim time: jitter is a wall-clock property (and the
 events executor runs no sim-time timers). A benchmark, not a test: it prints figures and
 asserts nothing. Run it under scripts/isolate.sh (it starts ROS processes).
 """
 
 import argparse
+import itertools
 import sys
 import time
 
+from fmtej_controller.laws import LAW_NAMES, VARIANT_NAMES
 from fmtej_controller.node_runner import EXECUTORS
 from fmtej_sim.graph import realtime_prefix, start_node, stop_process
 
 COLUMNS = ('plant_rate_hz', 'rate_hz', 'period_std_ms', 'period_p99_ms', 'period_max_ms',
-           'shoulder_latency_p50_ms', 'shoulder_latency_p99_ms')
+           'shoulder_latency_p50_ms', 'shoulder_latency_p99_ms',
+           'shoulder_arrival_latency_p50_ms', 'shoulder_arrival_latency_p99_ms')
 
 
 TARGETS = {'rate_hz': ('>=', 990.0), 'shoulder_latency_p50_ms': ('<=', 0.3),
@@ -32,7 +39,18 @@ TARGETS = {'rate_hz': ('>=', 990.0), 'shoulder_latency_p50_ms': ('<=', 0.3),
 """Issue #13's figures for the controller beside the real-time plant at 1 kHz."""
 
 
-def measure(executor, rate_hz, seconds, trigger='timer', prefix=()):
+def _width(column):
+    return max(24, len(column))
+
+
+def _target(column):
+    if column not in TARGETS:
+        return ''
+    op, value = TARGETS[column]
+    return f'{op} {value:g}'
+
+
+def measure(executor, rate_hz, seconds, trigger='timer', prefix=(), controller='fmtej_rig'):
     """{diagnostic key: float} of one run, or raise RuntimeError with the nodes' output.
     ``prefix``: the command both nodes run under (:func:`fmtej_sim.graph.realtime_prefix`'s,
     for SCHED_FIFO)."""
@@ -44,7 +62,7 @@ def measure(executor, rate_hz, seconds, trigger='timer', prefix=()):
 
     controller = start_node('fmtej_controller', 'controller_node', [
         '-p', f'executor:={executor}', '-p', f'control_rate_hz:={rate_hz}',
-        '-p', f'trigger:={trigger}'], prefix=prefix)
+        '-p', f'trigger:={trigger}', '-p', f'controller:={controller}'], prefix=prefix)
     plant = start_node('fmtej_sim', 'plant_node', ['-p', 'sim_time:=false',
                                                    '-p', f'executor:={executor}',
                                                    '-p', "plant_overrides:='{loop: ideal}'"],
@@ -98,6 +116,8 @@ def main(argv=None):
     parser.add_argument('--rates', nargs='+', type=float, default=[500.0, 1000.0])
     parser.add_argument('--triggers', nargs='+', default=['timer', 'sample'],
                         choices=['timer', 'sample'])
+    parser.add_argument('--controllers', nargs='+', default=['fmtej_rig', 'fmtej'],
+                        choices=LAW_NAMES + VARIANT_NAMES)
     parser.add_argument('--seconds', type=float, default=8.0,
                         help='measuring time per run after the loop has started (s); the '
                         'controller keeps its last 2000 periods')
@@ -115,29 +135,26 @@ def main(argv=None):
           'figures from the controller\'s /diagnostics (last 2000 steps)'
           + ('' if args.realtime_priority is None else
              f'; both nodes under SCHED_FIFO priority {args.realtime_priority}'))
-    print(f'{"executor":16s} {"trigger":8s} {"nominal":>8s} '
-          + ' '.join(f'{c:>24s}' for c in COLUMNS))
-    print(f'{"target (1 kHz)":16s} {"":8s} {"":>8s} ' + ' '.join(
-        f'{(TARGETS[c][0] + " " + format(TARGETS[c][1], "g")) if c in TARGETS else "":>24s}'
-        for c in COLUMNS))
-    for executor in args.executors:
-        for trigger in args.triggers:
-            for rate in args.rates:
-                try:
-                    figures = measure(executor, rate, args.seconds, trigger, prefix)
-                except RuntimeError as exc:
-                    print(f'{executor:16s} {trigger:8s} {rate:8.0f} failed: {exc}',
-                          file=sys.stderr)
-                    continue
-                met = ''
-                if rate == 1000.0:
-                    met = ('  targets met' if all(
-                        (figures.get(c, float('nan')) >= v) if op == '>=' else
-                        (figures.get(c, float('nan')) <= v) for c, (op, v) in TARGETS.items())
-                        else '  targets NOT met')
-                print(f'{executor:16s} {trigger:8s} {rate:8.0f} ' + ' '.join(
-                    f'{figures.get(c, float("nan")):24.3f}' for c in COLUMNS) + met,
-                    flush=True)
+    print(f'{"controller":10s} {"executor":16s} {"trigger":8s} {"nominal":>8s} '
+          + ' '.join(f'{c:>{_width(c)}s}' for c in COLUMNS))
+    print(f'{"target (1 kHz)":27s} {"":8s} {"":>8s} ' + ' '.join(
+        f'{_target(c):>{_width(c)}s}' for c in COLUMNS))
+    runs = itertools.product(args.controllers, args.executors, args.triggers, args.rates)
+    for controller, executor, trigger, rate in runs:
+        row = f'{controller:10s} {executor:16s} {trigger:8s} {rate:8.0f} '
+        try:
+            figures = measure(executor, rate, args.seconds, trigger, prefix, controller)
+        except RuntimeError as exc:
+            print(row + f'failed: {exc}', file=sys.stderr)
+            continue
+        met = ''
+        if rate == 1000.0:
+            met = ('  targets met' if all(
+                (figures.get(c, float('nan')) >= v) if op == '>=' else
+                (figures.get(c, float('nan')) <= v) for c, (op, v) in TARGETS.items())
+                else '  targets NOT met')
+        print(row + ' '.join(f'{figures.get(c, float("nan")):{_width(c)}.3f}'
+                             for c in COLUMNS) + met, flush=True)
     return 0
 
 
