@@ -274,8 +274,8 @@ def test_the_latency_figures_count_from_the_sample_stamp_and_split_off_its_arriv
     node, peer = graph['node'], graph['peer']
     for _ in range(40):
         stamp_ns = peer.get_clock().now().nanoseconds - 20_000_000
-        for pub, name, q in ((graph['shoulder'], 'shoulder', -0.68), (graph['elbow'], 'elbow',
-                                                                       1.57)):
+        for pub, name, q in ((graph['shoulder'], 'shoulder', -0.68),
+                             (graph['elbow'], 'elbow', 1.57)):
             msg = JointState(name=[name], position=[q], velocity=[0.0])
             msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
             pub.publish(msg)
