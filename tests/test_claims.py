@@ -9,14 +9,14 @@ of docs/control-laws.md. Measured (fmtej-experiment --scenario case2 --plant tab
 import pytest
 
 from fmtej_sim.experiment import simulate
-from fmtej_sim.scenario import apply_override, load_scenario
+from fmtej_sim.scenario import apply_override, load_scenario, parse
 
 
 def steady_state_error(name, *overrides):
     scenario = load_scenario('case2')
     for assignment in ('plant=table5', 'duration=30') + overrides:
         apply_override(scenario, assignment)
-    return simulate(scenario, name)[1]
+    return simulate(parse(scenario), name)[1]
 
 
 @pytest.fixture(scope='module')

@@ -286,3 +286,30 @@ def test_the_latency_figures_count_from_the_sample_stamp_and_split_off_its_arriv
     assert 20.0 <= arrival < 70.0, figures
     assert figures['shoulder_latency_p50_ms'] > arrival, figures
     assert figures['shoulder_arrival_latency_p99_ms'] >= arrival, figures
+
+
+@pytest.mark.parametrize('law, ki', [('mtej_i100', 100.0), ('mtej_i250', 250.0),
+                                     ('fmtej_rig', 350.0)])
+def test_the_gains_default_to_the_chosen_laws_own_with_their_ranges(law, ki):
+    """The node's gain parameters are declared from the law's configuration: a fixed
+    integrator gets its own kI (the node used to give every law 350), and each parameter
+    carries the unit and range of its LawConfig field."""
+    from fmtej_controller.laws import law_config
+    context = Context()
+    rclpy.init(context=context)
+    node = ControllerNode(context=context, parameter_overrides=[
+        Parameter('controller', value=law)])
+    try:
+        assert node.get_parameter('ki').value == ki
+        assert node._controller.config.ki == ki == law_config(law).ki
+        assert node.get_parameter('kp').value == law_config(law).kp
+        described = node.describe_parameters(['kp', 'e_max_m'])
+        assert 'N/m' in described[0].description and '(m)' in described[1].description
+        span = described[0].floating_point_range[0]
+        assert (span.from_value, span.to_value) == (0.0, 1000.0)
+        refused = node.set_parameters([Parameter('kp', value=-4.0)])[0]
+        assert not refused.successful
+        assert node._controller.config.kp == law_config(law).kp
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)

@@ -9,9 +9,8 @@ import pytest
 
 from fmtej_controller.arm import forward_kinematics
 from fmtej_sim.experiment import main
-from fmtej_sim.presets import build_plant
-from fmtej_sim.scenario import (apply_override, initial_state, load_scenario, plant_fields,
-                                ScenarioError, two_link_inverse_kinematics, validate)
+from fmtej_sim.scenario import (apply_override, load_scenario, parse, plant_fields,
+                                ScenarioError, two_link_inverse_kinematics)
 
 
 def read_csv(path):
@@ -22,13 +21,11 @@ def read_csv(path):
 
 def test_builtin_scenarios_validate_and_start_where_the_paper_starts():
     for name in ('case1', 'case2', 'section5'):
-        validate(load_scenario(name))
-    scenario = load_scenario('section5')
-    params = build_plant(plant_fields(scenario))
-    q0, qd0 = initial_state(scenario, params.arm)
-    np.testing.assert_allclose(forward_kinematics(params.arm, np.array(q0)), [0.55, 0.1],
-                               atol=1e-12)
-    assert qd0 == [0.0, 0.0]
+        parse(load_scenario(name))
+    scenario = parse(load_scenario('section5'))
+    np.testing.assert_allclose(forward_kinematics(scenario.plant.arm, np.array(scenario.q0)),
+                               [0.55, 0.1], atol=1e-12)
+    assert scenario.qd0 == (0.0, 0.0)
 
 
 @pytest.mark.parametrize('branch', [1, -1])
@@ -66,7 +63,7 @@ def test_overrides_reach_nested_fields_and_refuse_unknown_ones():
     apply_override(scenario, 'controller.e_max=3.0')
     apply_override(scenario, 'controller.fuzzy.output_spread=0.25')
     apply_override(scenario, 'metrics.torque_window_s=5.0')
-    validate(scenario)
+    assert parse(scenario).metrics['torque_window_s'] == 5.0
     assert plant_fields(scenario)['viscous'] == [0.0, 0.02]
     assert scenario['plant']['preset'] == 'rig'
     with pytest.raises(ScenarioError, match='unknown key'):
@@ -117,3 +114,118 @@ def test_experiment_writes_series_metrics_plots_and_summary(tmp_path):
     m = json.loads((out / 'fmtej' / 'metrics.json').read_text())['metrics']
     assert m['torque_window_start_s'] == pytest.approx(0.999)
     assert 'torque std t>0.999 s (N m)' in summary
+
+
+# --- bad input at the command line: one clear line each, before anything runs (issue #14) ---
+
+def run_cli(capsys, *args):
+    """fmtej-experiment's exit code and its stderr, which must be one line."""
+    code = main(['--no-plots', '--controller', 'fmtej', *args])
+    err = capsys.readouterr().err.strip()
+    assert 'Traceback' not in err and len(err.splitlines()) == 1, err
+    return code, err
+
+
+def test_a_malformed_scenario_file_is_one_line_naming_the_file_and_the_line(tmp_path, capsys):
+    path = tmp_path / 'bad.yaml'
+    path.write_text('base: case2\nduration: [1\n')
+    code, err = run_cli(capsys, '--scenario', str(path), '--out', str(tmp_path / 'o'))
+    assert code == 2 and 'bad.yaml' in err and 'not valid YAML' in err and 'line' in err, err
+    assert not (tmp_path / 'o').exists()
+
+
+@pytest.mark.parametrize('args, words', [
+    (['--seed', '-1'], ['seed', '>= 0']),
+    (['--set', 'initial_state.q=[.nan, 0]'], ['initial_state.q', 'finite']),
+    (['--set', 'plant.arm.masses=[-0.25, 0.15]'], ['masses', 'positive']),
+    (['--duration', '2'], ['final_window_s', 'duration 2 s']),
+    (['--duration', '1e9'], ['duration 1e+09 s', 'GB', 'available']),
+])
+def test_a_bad_field_is_one_line_naming_it_before_anything_runs(tmp_path, capsys, args, words):
+    out = tmp_path / 'o'
+    code, err = run_cli(capsys, *args, '--out', str(out))
+    assert code == 2, err
+    for word in words:
+        assert word in err, (word, err)
+    assert not out.exists()                  # refused before the run made its folder
+
+
+def test_scientific_notation_is_a_number_in_overrides_and_files():
+    scenario = load_scenario('case2')
+    apply_override(scenario, 'controller.kp=1e3')
+    apply_override(scenario, 'plant.arm.inertias=[2.0e-3, 1e-3]')
+    parsed = parse(scenario)
+    assert parsed.config('fmtej').kp == 1000.0
+    assert parsed.plant.arm.inertias == (0.002, 0.001)
+
+
+def test_an_empty_controller_list_is_refused_not_read_as_all(tmp_path):
+    path = tmp_path / 'none.yaml'
+    path.write_text('base: case2\ncontrollers: []\n')
+    with pytest.raises(ScenarioError, match='non-empty list'):
+        load_scenario(str(path))
+    scenario = load_scenario('case2')
+    scenario['controllers'] = ['all']
+    assert parse(scenario).controllers == ('open_loop', 'tej', 'mtej', 'mtej_i100',
+                                           'mtej_i250', 'fmtej', 'fmtej_rig')
+
+
+def test_a_joint_space_start_replaces_the_base_end_effector_start(tmp_path):
+    path = tmp_path / 's5.yaml'
+    path.write_text('base: section5\ninitial_state: {q: [0.1, 0.2], qd: [0.0, 0.0]}\n')
+    assert parse(load_scenario(str(path))).q0 == (0.1, 0.2)
+    scenario = load_scenario('section5')
+    apply_override(scenario, 'initial_state.q=[0.3, 0.4]')
+    assert parse(scenario).q0 == (0.3, 0.4)
+    case2 = load_scenario('case2')
+    apply_override(case2, 'initial_state.end_effector=[0.55, 0.1]')
+    q0 = parse(case2).q0
+    np.testing.assert_allclose(forward_kinematics(parse(case2).plant.arm, np.array(q0)),
+                               [0.55, 0.1], atol=1e-12)
+
+
+def test_a_diverging_plant_is_one_line_naming_the_controller_and_the_time(tmp_path, capsys):
+    code, err = run_cli(capsys, '--set', 'plant.arm.inertias=[1.0e-9, 1.0e-9]', '--set',
+                        'plant.arm.masses=[1.0e-6, 1.0e-6]', '--duration', '3',
+                        '--out', str(tmp_path / 'o'))
+    assert code == 3 and 'fmtej' in err and 'diverged at t =' in err, err
+
+
+def test_out_onto_a_file_is_refused(tmp_path, capsys):
+    target = tmp_path / 'afile'
+    target.write_text('mine')
+    code, err = run_cli(capsys, '--duration', '3', '--out', str(target))
+    assert code == 2 and 'is a file' in err, err
+    assert target.read_text() == 'mine'
+
+
+def test_out_onto_an_earlier_run_replaces_it_and_onto_other_files_is_refused(
+        tmp_path, capsys):
+    out = tmp_path / 'run'
+    assert main(['--no-plots', '--controller', 'tej', '--controller', 'mtej', '--duration',
+                 '3', '--out', str(out)]) == 0
+    assert main(['--no-plots', '--controller', 'fmtej', '--duration', '3', '--out',
+                 str(out)]) == 0
+    # No controller of the earlier run is left beside the new summary.
+    assert sorted(p.name for p in out.iterdir()) == ['fmtej', 'summary.md']
+    assert '| tej' not in (out / 'summary.md').read_text()
+    capsys.readouterr()
+    (out / 'notes.txt').write_text('mine')
+    code, err = run_cli(capsys, '--duration', '3', '--out', str(out))
+    assert code == 2 and 'notes.txt' in err, err
+    assert (out / 'notes.txt').read_text() == 'mine' and (out / 'fmtej').is_dir()
+
+
+@pytest.mark.parametrize('args, word', [
+    (['--time-scale', '0'], '--time-scale'),
+    (['--set', 'seed=-1'], 'seed'),
+    (['--camera', 'fps=[1'], '--camera fps'),
+])
+def test_fmtej_graph_refuses_bad_input_in_one_line_before_starting_a_node(
+        tmp_path, capsys, args, word):
+    from fmtej_sim.graph import main as graph_main
+    out = tmp_path / 'g'
+    assert graph_main([*args, '--out', str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert word in err and len(err.splitlines()) == 1 and 'Traceback' not in err, err
+    assert not (out / 'bag').exists()

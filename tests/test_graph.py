@@ -20,7 +20,7 @@ pytest.importorskip('rclpy')
 from fmtej_sim.analyze import analyze_bag, plant_arm  # noqa: E402
 from fmtej_sim.experiment import simulate  # noqa: E402
 from fmtej_sim.graph import run_graph  # noqa: E402
-from fmtej_sim.scenario import apply_override, load_scenario  # noqa: E402
+from fmtej_sim.scenario import apply_override, load_scenario, parse  # noqa: E402
 
 # (scenario, plant, controller, duration s): the paper's simulation on the ideal loop, and
 # the rig's controller through the rig's loop (sampled, delayed sensors, observer).
@@ -35,7 +35,7 @@ def scenario_for(name, plant, duration):
     scenario = load_scenario(name)
     apply_override(scenario, f'plant={plant}')
     scenario['duration'] = duration
-    return scenario
+    return parse(scenario)
 
 
 def graph_run(tmp_path_factory, case, tag):

@@ -14,7 +14,7 @@ pytest.importorskip('rclpy')
 
 from fmtej_sim.analyze import analyze_bag, read_bag  # noqa: E402
 from fmtej_sim.graph import executable, private_domain, run_graph  # noqa: E402
-from fmtej_sim.scenario import apply_override, load_scenario  # noqa: E402
+from fmtej_sim.scenario import apply_override, load_scenario, parse  # noqa: E402
 
 DURATION = 3.0
 
@@ -39,7 +39,8 @@ def test_two_graphs_at_once_do_not_cross(tmp_path):
                                f'initial_state.q=[{q1}, 1.57]'):
                 apply_override(scenario, assignment)
             lines = []
-            bag = run_graph(scenario, 'fmtej', tmp_path / name, 500.0, 0.5, log=lines.append)
+            bag = run_graph(parse(scenario), 'fmtej', tmp_path / name, 500.0, 0.5,
+                            log=lines.append)
             record = analyze_bag(bag, tmp_path / name / 'analysis', 'bag',
                                  trajectory_name='case2', plots=False)[1]
             runs[name] = (record, lines)

@@ -88,29 +88,6 @@ def test_table5_params_are_the_table5_preset():
         assert params[key] == pytest.approx(value, rel=1e-12), key
 
 
-def test_controller_yaml_is_the_rig_preset_and_the_paper_table4_gains():
-    params = yaml.safe_load((SRC / 'fmtej_controller' / 'config' / 'fmtej_controller.yaml')
-                            .read_text())['fmtej_controller']['ros__parameters']
-    # Table 4, fuzzy MTEJ with integrator on the rig.
-    assert (params['kp'], params['kd'], params['ki']) == (40.0, 70.0, 350.0)
-    assert params['e_max_m'] == 0.003 and params['de_max_mps'] == 0.03
-    arm = arm_parameters(build_plant(preset_dict('rig')).arm)
-    for key, value in arm.items():
-        assert params[key] == pytest.approx(value, rel=1e-12), key
-
-
-def test_drive_yaml_is_the_rig_presets_gearhead_and_encoder():
-    from fmtej_sim.presets import RIG_ENCODER_COUNTS, RIG_GEAR_RATIO
-    doc = yaml.safe_load((SRC / 'fmtej_controller' / 'config' / 'fmtej_controller.yaml')
-                         .read_text())
-    drive, control = doc['fmtej_drive']['ros__parameters'], \
-        doc['fmtej_controller']['ros__parameters']
-    assert drive['gear_ratio'] == RIG_GEAR_RATIO
-    assert drive['encoder_counts'] * drive['gear_ratio'] == RIG_ENCODER_COUNTS
-    assert drive['torque_limit_nm'] == control['torque_limit_nm'] \
-        == build_plant(preset_dict('rig')).torque_limit[0]
-
-
 def launch_nodes(path):
     """[(package, executable)] of every ``Node(package=..., executable=...)`` in a file."""
     found = []

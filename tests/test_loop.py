@@ -11,7 +11,7 @@ from fmtej_sim.experiment import simulate
 from fmtej_sim.loop import SensorLoop
 from fmtej_sim.plant import LOOP_FIELDS, Plant, PlantConfigError, PlantParams
 from fmtej_sim.presets import build_plant, loop_preset, preset_dict
-from fmtej_sim.scenario import apply_override, load_scenario, plant_fields, ScenarioError
+from fmtej_sim.scenario import apply_override, load_scenario, parse, plant_fields, ScenarioError
 
 TABLE5 = build_plant(preset_dict('table5')).arm
 Q0, QD0 = [-0.68, 1.57], [0.8, -1.5]
@@ -140,7 +140,7 @@ def test_the_runner_steps_the_law_once_per_fresh_shoulder_sample():
     apply_override(scenario, 'plant.loop=rig')
     apply_override(scenario, 'duration=2.0')
     apply_override(scenario, 'metrics={transient_s: 0.5, final_window_s: 1.0}')
-    cols, metrics, params, _ = simulate(scenario, 'tej')
+    cols, metrics, params, _ = simulate(parse(scenario), 'tej')
     stepped = np.flatnonzero(cols['stepped'])
     # The first step waits for the first elbow sample (35 ms plus jitter), then one step per
     # 10 ms shoulder sample, each within a tick of its delivery (2 ms plus jitter).

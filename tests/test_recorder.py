@@ -29,7 +29,7 @@ from fmtej_sim import analyze
 from fmtej_sim.experiment import simulate
 from fmtej_sim.graph import arm_arguments, start_node, stop_process
 from fmtej_sim.presets import build_plant, preset_dict
-from fmtej_sim.scenario import apply_override, load_scenario
+from fmtej_sim.scenario import apply_override, load_scenario, parse
 
 INSTALL = Path(__file__).resolve().parents[1] / 'ros2_ws' / 'install'
 TS = get_typestore(Stores.ROS2_JAZZY)
@@ -143,7 +143,7 @@ def experiment_metric_keys():
     scenario = load_scenario('case2')
     for assignment in ('plant=table5', 'duration=2.5'):
         apply_override(scenario, assignment)
-    return list(simulate(scenario, 'fmtej')[1])
+    return list(simulate(parse(scenario), 'fmtej')[1])
 
 
 @pytest.mark.parametrize('storage', [StoragePlugin.MCAP, StoragePlugin.SQLITE3],

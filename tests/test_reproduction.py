@@ -10,14 +10,14 @@ import pytest
 
 from fmtej_sim.experiment import simulate
 from fmtej_sim.reproduce import classify, integral_share
-from fmtej_sim.scenario import apply_override, load_scenario
+from fmtej_sim.scenario import apply_override, load_scenario, parse
 
 
 def run(case, plant, name, *assignments, duration=30):
     scenario = load_scenario(case)
     for assignment in (f'plant={plant}', f'duration={duration}') + assignments:
         apply_override(scenario, assignment)
-    cols, metrics, _, controller = simulate(scenario, name)
+    cols, metrics, _, controller = simulate(parse(scenario), name)
     return cols, metrics, controller
 
 

@@ -20,7 +20,7 @@ from fmtej_sim.experiment import simulate
 from fmtej_sim.loop import SensorLoop
 from fmtej_sim.plant import Plant, PlantParams
 from fmtej_sim.presets import build_plant, preset_dict
-from fmtej_sim.scenario import apply_override, load_scenario
+from fmtej_sim.scenario import apply_override, load_scenario, parse
 
 RIG = build_plant(preset_dict('rig'))
 REST = [-0.68, 1.57]
@@ -215,7 +215,7 @@ def run(controller, loop, scenario='case2', plant=None):
     if plant:
         apply_override(s, f'plant={plant}')
     apply_override(s, f'plant.loop={loop}')
-    return simulate(s, controller)[1]
+    return simulate(parse(s), controller)[1]
 
 
 @pytest.fixture(scope='module')

@@ -1,8 +1,8 @@
-"""The arm's URDF (fmtej_controller/urdf/fmtej_arm.urdf) against the core and the rig preset.
+"""The arm's URDF (fmtej_controller/urdf/fmtej_arm.urdf) against the core.
 
-robot_state_publisher and RViz draw the arm from this file; the controller computes with
-fmtej_controller.arm. They must describe the same arm: the forward kinematics of the URDF's
-joint chain must be the core's, and its masses, centres of mass and inertias the preset's.
+robot_state_publisher and RViz draw the arm from this file, and fmtej_controller.rig reads the
+rig's links from it for the controller node and the simulator's preset. The forward
+kinematics of its joint chain must be the core's.
 """
 
 import math
@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from fmtej_controller.arm import forward_kinematics
+from fmtej_controller.rig import arm_fields_from_urdf, rig_arm_fields, UrdfError
 from fmtej_sim.presets import build_plant, preset_dict
 
 REPO = Path(__file__).resolve().parents[1]
@@ -100,10 +101,28 @@ def test_urdf_joints_are_one_driven_and_one_passive_with_the_rig_limits():
         assert float(dyn.get('friction')) == pytest.approx(RIG.coulomb[i])
 
 
-@pytest.mark.parametrize('i, link', [(0, 'link1'), (1, 'link2')])
-def test_urdf_inertials_are_the_rig_presets(i, link):
-    inertial = Urdf(URDF).links[link].find('inertial')
-    assert float(inertial.find('mass').get('value')) == pytest.approx(RIG.arm.masses[i])
-    assert floats(inertial.find('origin').get('xyz'))[0] == pytest.approx(RIG.arm.com[i])
-    assert float(inertial.find('inertia').get('izz')) == pytest.approx(RIG.arm.inertias[i],
-                                                                       rel=1e-9)
+def test_the_rig_arm_is_the_urdfs_links_read_once():
+    text = URDF.read_text()
+    fields = arm_fields_from_urdf(text)
+    assert fields['lengths'] == (0.4, 0.4)            # the joint origins along each link
+    # The node's default model and the simulator's preset are what the file says, and a
+    # changed file changes them: nothing else holds the numbers.
+    assert rig_arm_fields() == fields
+    assert RIG.arm.inertias == fields['inertias'] and RIG.arm.masses == fields['masses']
+    heavier = text.replace('<mass value="0.25"/>', '<mass value="0.3"/>')
+    assert arm_fields_from_urdf(heavier)['masses'] == (0.3, fields['masses'][1])
+
+
+@pytest.mark.parametrize('change, word', [
+    (('<axis xyz="0 0 1"/>', '<axis xyz="0 1 0"/>'), 'about z'),
+    (('<joint name="tip" type="fixed">', '<joint name="tap" type="fixed">'), "'tip'"),
+    (('<mass value="0.15"/>', '<mass value="heavy"/>'), 'link2 mass'),
+    (('<origin xyz="0.4 0 0.01" rpy="0 0 0"/>', '<origin xyz="0.4 0.1 0.01" rpy="0 0 0"/>'),
+     'x axis'),
+    (('</robot>', ''), 'not valid XML'),
+])
+def test_a_urdf_that_is_not_the_planar_arm_is_refused_naming_what(change, word):
+    text = URDF.read_text()
+    assert change[0] in text
+    with pytest.raises(UrdfError, match=word):
+        arm_fields_from_urdf(text.replace(change[0], change[1], 1))

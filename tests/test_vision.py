@@ -215,6 +215,17 @@ def test_calibrate_cli_writes_the_file_and_prints_the_error(tmp_path, capsys):
     assert read_calibration(out).undistorts
 
 
+@pytest.mark.parametrize('hue', ['500', '-1', '180', 'red'])
+def test_calibrate_cli_refuses_a_hue_outside_opencv_range_in_one_line(tmp_path, capsys, hue):
+    out = tmp_path / 'c.yaml'
+    with pytest.raises(SystemExit) as exit_:
+        calibrate_main(['--render', '--hue', hue, '-o', str(out)])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert '--hue' in err and 'Traceback' not in err, err
+    assert not out.exists()
+
+
 def test_config_yaml_homography_is_the_rig_camera(setup):
     doc = yaml.safe_load((REPO / 'ros2_ws/src/fmtej_vision/config/fmtej_vision.yaml')
                          .read_text())

@@ -14,7 +14,7 @@ pytest.importorskip('rclpy')
 
 from fmtej_sim.analyze import analyze_bag  # noqa: E402
 from fmtej_sim.graph import run_graph  # noqa: E402
-from fmtej_sim.scenario import apply_override, load_scenario  # noqa: E402
+from fmtej_sim.scenario import apply_override, load_scenario, parse  # noqa: E402
 
 DURATION = 20.0      # case 2 on the rig arm settles in about 7 s
 # The elbow exactly as the plant has it (no measurement noise) for the reference run.
@@ -35,7 +35,7 @@ def run(tmp_path_factory, name, camera):
                        IDEAL_LOOP):
         apply_override(scenario, assignment)
     out = tmp_path_factory.mktemp(name)
-    bag = run_graph(scenario, CONTROLLER, out, camera=camera, log=lambda _: None)
+    bag = run_graph(parse(scenario), CONTROLLER, out, camera=camera, log=lambda _: None)
     return analyze_bag(bag, out / 'analysis', 'bag', trajectory_name='case2', plots=False)[1]
 
 

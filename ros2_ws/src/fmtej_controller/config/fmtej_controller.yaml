@@ -6,33 +6,28 @@
 # is discretised for the 100 Hz drive cycle, a rest band stops the hunting against stiction;
 # docs/control-laws.md, 'Through the rig's loop', and docs/delay-margins.md). The paper's
 # literal law is `fmtej`: through the rig's loop it chatters between the torque limits.
-# Gains: the paper's Table 4 (rig), fuzzy MTEJ with integrator: kP 40, kI 350, kD 70.
-# (The fixed-integrator variants use kI 100 and 250; plain MTEJ has no integrator.)
-# Sensitivity thresholds of eq. (10): the paper prints "3 m and 30 m/s"; the millimetre reading
-# (0.003 m, 0.03 m/s) is the one that makes kt a real switch (docs/control-laws.md).
-# The arm model is the rig's (fmtej_sim preset `rig`; docs/plant.md argues the numbers).
+# What is not set here is the code's default, written once: the gains and thresholds are the
+# chosen law's (fmtej_controller.laws.LawConfig and its presets: the paper's Table 4 for the
+# rig, kP 40, kD 70, kI 350 for the fuzzy MTEJ, 100 and 250 for the fixed integrators; e_max
+# 0.003 m and e'_max 0.03 m/s, the millimetre reading of the paper's "3 m and 30 m/s",
+# docs/control-laws.md), the arm model is the rig's URDF (fmtej_controller.rig), and the
+# drive's motor is fmtej_controller.faulhaber.MotorModel. Set any of them here to override:
+#   kp, kd, ki (task-space gains: N/m, N s/m, N/(m s)), e_max_m, de_max_mps, torque_limit_nm,
+#   ja_min_m, filter_cutoff_hz, link_lengths_m, link_com_m, link_masses_kg, link_inertias_kgm2
+# (`ros2 param describe` lists every parameter with its unit and range).
 fmtej_controller:
   ros__parameters:
     controller: fmtej_rig     # open_loop, tej, mtej, mtej_i100, mtej_i250, fmtej or fmtej_rig
     trajectory: case2         # case1 (tracking), case2 (point to point) or section5
     control_rate_hz: 1000.0   # control timer rate, Hz (1 ms control period)
-    kp: 40.0                  # task-space proportional gain kP, N/m
-    kd: 70.0                  # task-space derivative gain kD, N s/m
-    ki: 350.0                 # task-space integral gain kI, N/(m s)
-    e_max_m: 0.003            # e_max of eq. (10), m
-    de_max_mps: 0.03          # e'_max of eq. (10), m/s
-    torque_limit_nm: 0.5      # shoulder torque saturation, +-N m
-    ja_min_m: 0.01            # |det Ja~| below which integral and memory freeze, m
-    filter_cutoff_hz: 100.0   # command low-pass cut-off, Hz (0 = off)
     observer_horizon_s: -1.0  # fmtej_rig's prediction horizon, s (< 0: its own 1.5 ms); set the
                               # rig's measured sample-to-torque delay (docs/rig.md, step 6)
     stale_timeout_s: 0.05     # older measurements command zero torque, s
-    link_lengths_m: [0.4, 0.4]
-    link_com_m: [0.2, 0.2]
-    link_masses_kg: [0.25, 0.15]
-    link_inertias_kgm2: [0.003445053333333334, 0.002]  # rods; rotor x 14^2 on link 1
-# The Faulhaber drive node (docs/drive.md): rig defaults; the motor figures are assumptions
-# argued there.
+# The Faulhaber drive node (docs/drive.md): the motor and gearhead are MotorModel's defaults
+# (the 2342L012 with its 14:1 gearhead; the figures are assumptions argued in docs/drive.md):
+#   torque_constant_nm_per_a, back_emf_v_per_rpm, resistance_ohm, gear_ratio, gear_efficiency,
+#   supply_voltage_v, voltage_full_scale, torque_limit_nm, peak_current_a,
+#   continuous_current_a, encoder_counts, saturation_speed_rpm.
 fmtej_drive:
   ros__parameters:
     port: /dev/ttyUSB0          # device path or pyserial URL
@@ -41,14 +36,4 @@ fmtej_drive:
     reply_timeout_s: 0.05       # one retry after it, then the node faults
     command_timeout_s: 0.1      # no effort command this long: zero output
     torque_strategy: voltage    # or velocity_saturation
-    encoder_counts: 2048        # IE2-512, x4
     joint_offset_rad: 0.0       # joint angle at encoder position 0 (power-up / homing)
-    gear_ratio: 14.0
-    gear_efficiency: 0.8
-    torque_constant_nm_per_a: 0.0134
-    back_emf_v_per_rpm: 0.0014
-    resistance_ohm: 1.9
-    supply_voltage_v: 12.0
-    torque_limit_nm: 0.5
-    peak_current_a: 3.5         # LPC
-    continuous_current_a: 1.3   # LCC

@@ -41,8 +41,10 @@ import numpy as np
 from fmtej_controller.arm import PlanarArm, task_position
 from fmtej_controller.laws import (ControlConfigError, INTERNAL_NAMES, LAW_NAMES, law_config,
                                    MeasurementError, TaskSpaceController, VARIANT_NAMES)
-from fmtej_controller.node_runner import (diagnostics_message, EXECUTORS,
+from fmtej_controller.node_runner import (declare_parameters, diagnostics_message, EXECUTORS,
                                           refuse_use_sim_time_changes, run_node)
+from fmtej_controller.parameters import ARM_PARAMETERS, parameter_specs
+from fmtej_controller.rig import rig_arm_fields
 from fmtej_controller.sampling import (InputGuard, ns_to_time,  # noqa: F401
                                        SampledController, SampleRefused, stamp_to_ns, step_dt)
 from fmtej_controller.trajectories import (Constant, ExponentialStep, PAPER_TRAJECTORIES,
@@ -65,17 +67,6 @@ hold's zero; 0: nothing was due), the lockstep tick it answers (-1 without locks
 law's internals (:data:`fmtej_controller.laws.INTERNAL_NAMES`)."""
 
 # Live-tunable gains and thresholds: (name, LawConfig field, default, low, high, description).
-TUNABLE = (
-    ('kp', 'kp', 40.0, 0.0, 1000.0, 'proportional gain kP (N/m), Table 4'),
-    ('kd', 'kd', 70.0, 0.0, 1000.0, 'derivative gain kD (N s/m), Table 4'),
-    ('ki', 'ki', 350.0, 0.0, 10000.0, 'integral gain kI (N/(m s)), Table 4'),
-    ('e_max_m', 'e_max', 0.003, 1e-6, 10.0, 'eq. (10) error threshold e_max (m)'),
-    ('de_max_mps', 'de_max', 0.03, 1e-6, 100.0, 'eq. (10) rate threshold e\'_max (m/s)'),
-    ('torque_limit_nm', 'torque_limit', 0.5, 1e-3, 10.0, 'command saturation (N m)'),
-    ('ja_min_m', 'ja_min', 0.01, 0.0, 1.0, '|Ja~| below which the accumulators freeze (m)'),
-)
-
-
 def _range(low, high):
     return [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
 
@@ -111,8 +102,12 @@ class ControllerNode(Node):
             read_only=True, description='compute and publish only on a new shoulder sample (a '
             'new stamp); a tick without one does nothing: a timer faster than the drive must '
             'not feed the law repeated samples, nor flood the drive with commands'))
-        self.declare_parameter('filter_cutoff_hz', 100.0, ParameterDescriptor(
-            read_only=True, description='command low-pass cut-off (Hz), 0 = off'))
+        # Every law setting's default is its configuration's (fmtej_controller.laws): the
+        # chosen law's preset, so that mtej_i100 gets its kI of 100.
+        law_defaults = law_config(self.get_parameter('controller').value)
+        self.declare_parameter('filter_cutoff_hz', law_defaults.filter_cutoff_hz,
+                               ParameterDescriptor(read_only=True, description='command '
+                                                   'low-pass cut-off (Hz), 0 = off'))
         self.declare_parameter('trigger', 'timer', ParameterDescriptor(
             read_only=True, description='what steps the law: timer (a fresh sample is taken '
             'up at the next tick of control_rate_hz) or sample (in the shoulder sample\'s '
@@ -143,20 +138,15 @@ class ControllerNode(Node):
             read_only=True, description='for a controller with an observer (fmtej_rig): how '
             'far ahead it predicts the state, the loop\'s actuation delay (s); < 0: the '
             'controller\'s own (1.5 ms)', floating_point_range=_range(-1.0, 0.5)))
-        for name, default in (('link_lengths_m', [0.4, 0.4]), ('link_com_m', [0.2, 0.2]),
-                              ('link_masses_kg', [0.25, 0.15]),
-                              ('link_inertias_kgm2', [0.25 * 0.4 ** 2 / 12 + 5.7e-7 * 196,
-                                                      0.15 * 0.4 ** 2 / 12])):
-            self.declare_parameter(name, default, ro)
-        for name, _, default, low, high, text in TUNABLE:
-            self.declare_parameter(name, default, ParameterDescriptor(
-                description=text, floating_point_range=_range(low, high)))
+        # The arm model: the rig's (its URDF, fmtej_controller.rig) unless told otherwise.
+        rig = rig_arm_fields()
+        for name, field in ARM_PARAMETERS:
+            self.declare_parameter(name, list(rig[field]), ro)
+        self._tunable = parameter_specs(law_defaults)
+        declare_parameters(self, self._tunable)
 
         gp = self.get_parameter
-        self._arm = PlanarArm(lengths=tuple(gp('link_lengths_m').value),
-                              com=tuple(gp('link_com_m').value),
-                              masses=tuple(gp('link_masses_kg').value),
-                              inertias=tuple(gp('link_inertias_kgm2').value))
+        self._arm = PlanarArm(**{field: tuple(gp(name).value) for name, field in ARM_PARAMETERS})
         name = gp('trajectory').value
         if name not in PAPER_TRAJECTORIES and name != 'setpoint':
             raise ValueError(f'trajectory must be one of {tuple(PAPER_TRAJECTORIES)} or '
@@ -252,7 +242,7 @@ class ControllerNode(Node):
     # --- parameters ------------------------------------------------------------------------
 
     def _config_from(self, changes):
-        fields = {field: self.get_parameter(name).value for name, field, *_ in TUNABLE}
+        fields = {field: self.get_parameter(name).value for name, field, *_ in self._tunable}
         fields.update(changes)
         fields['filter_cutoff_hz'] = self.get_parameter('filter_cutoff_hz').value
         config = law_config(self.get_parameter('controller').value, dt=self._period, **fields)
@@ -262,7 +252,7 @@ class ControllerNode(Node):
         return config
 
     def _validate(self, params):
-        changes = {field: p.value for p in params for name, field, *_ in TUNABLE
+        changes = {field: p.value for p in params for name, field, *_ in self._tunable
                    if p.name == name}
         for p in params:
             if isinstance(p.value, float) and not math.isfinite(p.value):
@@ -276,7 +266,7 @@ class ControllerNode(Node):
 
     def _apply(self, params):
         self._stale_timeout = self.get_parameter('stale_timeout_s').value
-        if any(p.name in {name for name, *_ in TUNABLE} for p in params):
+        if any(p.name in {spec.name for spec in self._tunable} for p in params):
             # The new gains take effect now; the integral, the memory and the filter carry on.
             self._controller.retune(self._config_from({}))
             self.get_logger().info('gains changed: ' + ', '.join(

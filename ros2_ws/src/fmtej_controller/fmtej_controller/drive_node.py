@@ -39,7 +39,8 @@ from std_msgs.msg import Float64MultiArray
 from fmtej_controller.faulhaber import (decode_status, DriveConfigError, DriveCycle,
                                         DrivePortError, FaulhaberClient, FaulhaberError,
                                         MotorModel, STRATEGIES)
-from fmtej_controller.node_runner import effort_command, run_node
+from fmtej_controller.node_runner import declare_parameters, effort_command, run_node
+from fmtej_controller.parameters import parameter_specs
 
 OVERTEMPERATURE_BIT = 7
 
@@ -47,23 +48,9 @@ OVERTEMPERATURE_BIT = 7
 class DriveFault(FaulhaberError):
     """The drive reports a state the node cannot run in (its status bits)."""
 
-# (parameter, MotorModel field, default, low, high, description)
-MOTOR_PARAMETERS = (
-    ('torque_constant_nm_per_a', 'torque_constant', 13.4e-3, 1e-4, 1.0, 'motor kM (N m/A)'),
-    ('back_emf_v_per_rpm', 'back_emf_constant', 1.4e-3, 1e-5, 1.0, 'motor kE (V/rpm)'),
-    ('resistance_ohm', 'resistance', 1.9, 0.01, 1000.0, 'terminal resistance R (ohm)'),
-    ('gear_ratio', 'gear_ratio', 14.0, -10000.0, 10000.0,
-     'motor turns per joint turn (the sign is the mounting)'),
-    ('gear_efficiency', 'gear_efficiency', 0.8, 0.01, 1.0, 'gearhead efficiency eta'),
-    ('supply_voltage_v', 'supply_voltage', 12.0, 1.0, 100.0,
-     'drive output voltage at full scale of U (V)'),
-    ('torque_limit_nm', 'torque_limit', 0.5, 1e-3, 100.0, '|joint torque| commanded at most'),
-    ('peak_current_a', 'peak_current', 3.5, 1e-3, 12.0,
-     '|motor current| commanded at most, and LPC (A)'),
-    ('continuous_current_a', 'continuous_current', 1.3, 1e-3, 12.0, 'LCC (A)'),
-    ('saturation_speed_rpm', 'saturation_speed', 10000.0, 1.0, 30000.0,
-     'velocity_saturation strategy: the unreachable target speed (rpm)'),
-)
+MOTOR_PARAMETERS = parameter_specs(MotorModel)
+"""The drive node's motor parameters: every described field of
+:class:`fmtej_controller.faulhaber.MotorModel`, whose defaults are the rig's motor."""
 
 
 def _frange(low, high):
@@ -96,12 +83,6 @@ class DriveNode(LifecycleNode):
         self.declare_parameter('torque_strategy', 'voltage', ParameterDescriptor(
             description='how a torque is made: voltage (VOLTMOD + back-EMF compensation) '
                         'or velocity_saturation (CONTMOD, current limit = |i|)', **ro))
-        self.declare_parameter('encoder_counts', 2048, ParameterDescriptor(
-            description='encoder counts per motor revolution (ENCRES; IE2-512: 2048)', **ro,
-            integer_range=[IntegerRange(from_value=1, to_value=65535, step=0)]))
-        self.declare_parameter('voltage_full_scale', 32767, ParameterDescriptor(
-            description='the U argument meaning supply_voltage_v (assumed, docs/drive.md)',
-            **ro))
         self.declare_parameter('joint_offset_rad', 0.0, ParameterDescriptor(
             description='joint angle at encoder position 0 (the drive counts from power-up)',
             **ro))
@@ -117,9 +98,7 @@ class DriveNode(LifecycleNode):
         self.declare_parameter('slow_query_every', 20, ParameterDescriptor(
             description='read OST and TEM (alternately) every this many cycles', **ro,
             integer_range=[IntegerRange(from_value=1, to_value=100000, step=0)]))
-        for name, _, default, low, high, text in MOTOR_PARAMETERS:
-            self.declare_parameter(name, default, ParameterDescriptor(
-                description=text, floating_point_range=_frange(low, high), **ro))
+        declare_parameters(self, MOTOR_PARAMETERS, read_only=True)
 
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self._joint_pub = self.create_lifecycle_publisher(JointState, 'joint_states',
@@ -151,9 +130,7 @@ class DriveNode(LifecycleNode):
 
     def _model(self):
         gp = self.get_parameter
-        fields = {field: float(gp(name).value) for name, field, *_ in MOTOR_PARAMETERS}
-        return MotorModel(encoder_counts=int(gp('encoder_counts').value),
-                          voltage_full_scale=int(gp('voltage_full_scale').value), **fields)
+        return MotorModel(**{spec.field: gp(spec.name).value for spec in MOTOR_PARAMETERS})
 
     def _open_port(self):
         import serial      # pyserial; imported here so the pure core never needs it

@@ -36,6 +36,8 @@ import math
 import re
 import time
 
+from fmtej_controller.parameters import described
+
 CR = b'\r'
 EOL = b'\r\n'
 
@@ -313,18 +315,31 @@ class MotorModel:
     :param saturation_speed: target speed of the velocity-saturation strategy (rpm).
     """
 
-    torque_constant: float = 13.4e-3
-    back_emf_constant: float = 1.4e-3
-    resistance: float = 1.9
-    gear_ratio: float = 14.0
-    gear_efficiency: float = 0.8
-    supply_voltage: float = 12.0
-    voltage_full_scale: int = 32767
-    torque_limit: float = 0.5
-    peak_current: float = 3.5
-    continuous_current: float = 1.3
-    encoder_counts: int = 2048
-    saturation_speed: float = 10000.0
+    torque_constant: float = described(13.4e-3, 'motor kM', unit='N m/A', low=1e-4, high=1.0,
+                                       parameter='torque_constant_nm_per_a')
+    back_emf_constant: float = described(1.4e-3, 'motor kE', unit='V/rpm', low=1e-5, high=1.0,
+                                         parameter='back_emf_v_per_rpm')
+    resistance: float = described(1.9, 'terminal resistance R', unit='ohm', low=0.01,
+                                  high=1000.0, parameter='resistance_ohm')
+    gear_ratio: float = described(14.0, 'motor turns per joint turn (the sign is the '
+                                  'mounting)', low=-10000.0, high=10000.0)
+    gear_efficiency: float = described(0.8, 'gearhead efficiency eta', low=0.01, high=1.0)
+    supply_voltage: float = described(12.0, 'drive output voltage at full scale of U',
+                                      unit='V', low=1.0, high=100.0,
+                                      parameter='supply_voltage_v')
+    voltage_full_scale: int = described(32767, 'the U argument meaning supply_voltage_v '
+                                        '(assumed, docs/drive.md)', low=1, high=2 ** 31 - 1)
+    torque_limit: float = described(0.5, '|joint torque| commanded at most', unit='N m',
+                                    low=1e-3, high=100.0, parameter='torque_limit_nm')
+    peak_current: float = described(3.5, '|motor current| commanded at most, and LPC',
+                                    unit='A', low=1e-3, high=12.0, parameter='peak_current_a')
+    continuous_current: float = described(1.3, 'LCC', unit='A', low=1e-3, high=12.0,
+                                          parameter='continuous_current_a')
+    encoder_counts: int = described(2048, 'encoder counts per motor revolution (ENCRES; '
+                                    'IE2-512: 2048)', low=1, high=65535)
+    saturation_speed: float = described(10000.0, 'velocity_saturation strategy: the '
+                                        'unreachable target speed', unit='rpm', low=1.0,
+                                        high=30000.0, parameter='saturation_speed_rpm')
 
     def __post_init__(self):
         positive = ('torque_constant', 'back_emf_constant', 'resistance', 'supply_voltage',

@@ -31,6 +31,7 @@ from fmtej_controller.effective import (effective_jacobian_mass_free_lists, effe
                                         task_space_inertia_lists)
 from fmtej_controller.fuzzy import breakpoints_for_reading, FuzzyGainTuner, FuzzyParams
 from fmtej_controller.observer import ObserverConfig
+from fmtej_controller.parameters import described
 
 LAW_NAMES = ('open_loop', 'tej', 'mtej', 'mtej_i100', 'mtej_i250', 'fmtej')
 """The paper's six laws, each with the literal reading of its equations."""
@@ -126,18 +127,25 @@ class LawConfig:
     """
 
     law: str = 'fmtej'
-    kp: float = 40.0
-    kd: float = 70.0
-    ki: float = 350.0
-    e_max: float = 0.003
-    de_max: float = 0.03
+    kp: float = described(40.0, 'proportional gain kP, Table 4', unit='N/m', low=0.0,
+                          high=1000.0)
+    kd: float = described(70.0, 'derivative gain kD, Table 4', unit='N s/m', low=0.0,
+                          high=1000.0)
+    ki: float = described(350.0, 'integral gain kI, Table 4 (fuzzy MTEJ)', unit='N/(m s)',
+                          low=0.0, high=10000.0)
+    e_max: float = described(0.003, 'eq. (10) error threshold e_max', unit='m', low=1e-6,
+                             high=10.0, parameter='e_max_m')
+    de_max: float = described(0.03, "eq. (10) rate threshold e'_max", unit='m/s', low=1e-6,
+                              high=100.0, parameter='de_max_mps')
     use_memory: bool = True
     memory_source: str = 'raw'
-    torque_limit: float = 0.5
+    torque_limit: float = described(0.5, 'command saturation', unit='N m', low=1e-3,
+                                    high=10.0, parameter='torque_limit_nm')
     filter_cutoff_hz: float = 100.0
     dde_cutoff_hz: float = 50.0
     jacobian: str = 'model'
-    ja_min: float = 0.01
+    ja_min: float = described(0.01, '|Ja~| below which the accumulators freeze', unit='m',
+                              low=0.0, high=1.0, parameter='ja_min_m')
     fuzzy: FuzzyParams = field(default_factory=lambda: FuzzyParams(**DEFAULT_FUZZY_READING))
     dt: float = 0.001
     rate_discretisation: str = 'none'

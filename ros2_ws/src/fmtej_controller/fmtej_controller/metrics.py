@@ -126,6 +126,48 @@ def _settling_time(t: np.ndarray, deviation: np.ndarray, band: float) -> float |
     return float(t[k] + frac * (t[k + 1] - t[k]) - t[0])
 
 
+def check_metric_options(duration: float, transient_s: float = 1.0,
+                         final_window_s: float = 2.0, settle_band_percent: float = 2.0,
+                         settle_band_abs_m: float = 0.001, torque_window_s: float = 10.0
+                         ) -> tuple[float, float, float, float, float]:
+    """The metric options of :func:`compute_metrics` as floats, checked against a run of
+    ``duration`` seconds (its series' span, t[-1] - t[0]); a scenario checks them with this
+    before it runs.
+
+    :raises MetricsError: an option that is not a number in its range, or a window that does
+        not fit in the run.
+    """
+    try:
+        transient_s = float(transient_s)
+        final_window_s = float(final_window_s)
+    except (TypeError, ValueError):
+        raise MetricsError('transient_s and final_window_s must be numbers (s)') from None
+    if not math.isfinite(transient_s) or transient_s < 0.0:
+        raise MetricsError(f'transient_s must be a finite number >= 0 (s), got {transient_s!r}')
+    if transient_s >= duration:
+        raise MetricsError(
+            f'transient_s={transient_s:g} s is not shorter than the run ({duration:g} s); '
+            'lower transient_s or run longer')
+    final_window_s = _positive('final_window_s', final_window_s, 's')
+    if final_window_s > duration:
+        raise MetricsError(
+            f'final_window_s={final_window_s:g} s is longer than the run ({duration:g} s); '
+            'lower final_window_s or run longer')
+    settle_band_percent = _positive('settle_band_percent', settle_band_percent, '%')
+    settle_band_abs_m = _positive('settle_band_abs_m', settle_band_abs_m, 'm')
+    try:
+        torque_window_s = float(torque_window_s)
+    except (TypeError, ValueError):
+        raise MetricsError(
+            f'torque_window_s must be a number >= 0 (s after t[0]), got {torque_window_s!r}') \
+            from None
+    if not math.isfinite(torque_window_s) or torque_window_s < 0.0:
+        raise MetricsError(
+            f'torque_window_s must be a finite number >= 0 (s after t[0]), got '
+            f'{torque_window_s!r}; pass e.g. 0 for the whole run')
+    return transient_s, final_window_s, settle_band_percent, settle_band_abs_m, torque_window_s
+
+
 def compute_metrics(t: Any, e: Any, tau: Any, *, y: Any = None, y_des: Any = None,
                     transient_s: float = 1.0, final_window_s: float = 2.0,
                     step_initial: float | None = None, step_final: float | None = None,
@@ -230,34 +272,9 @@ def compute_metrics(t: Any, e: Any, tau: Any, *, y: Any = None, y_des: Any = Non
             y = y_des - e
 
     duration = float(t[-1] - t[0])
-    try:
-        transient_s = float(transient_s)
-        final_window_s = float(final_window_s)
-    except (TypeError, ValueError):
-        raise MetricsError('transient_s and final_window_s must be numbers (s)') from None
-    if not math.isfinite(transient_s) or transient_s < 0.0:
-        raise MetricsError(f'transient_s must be a finite number >= 0 (s), got {transient_s!r}')
-    if transient_s >= duration:
-        raise MetricsError(
-            f'transient_s={transient_s:g} s is not shorter than the run ({duration:g} s); '
-            'lower transient_s or run longer')
-    final_window_s = _positive('final_window_s', final_window_s, 's')
-    if final_window_s > duration:
-        raise MetricsError(
-            f'final_window_s={final_window_s:g} s is longer than the run ({duration:g} s); '
-            'lower final_window_s or run longer')
-    settle_band_percent = _positive('settle_band_percent', settle_band_percent, '%')
-    settle_band_abs_m = _positive('settle_band_abs_m', settle_band_abs_m, 'm')
-    try:
-        torque_window_s = float(torque_window_s)
-    except (TypeError, ValueError):
-        raise MetricsError(
-            f'torque_window_s must be a number >= 0 (s after t[0]), got {torque_window_s!r}') \
-            from None
-    if not math.isfinite(torque_window_s) or torque_window_s < 0.0:
-        raise MetricsError(
-            f'torque_window_s must be a finite number >= 0 (s after t[0]), got '
-            f'{torque_window_s!r}; pass e.g. 0 for the whole run')
+    transient_s, final_window_s, settle_band_percent, settle_band_abs_m, torque_window_s = \
+        check_metric_options(duration, transient_s, final_window_s, settle_band_percent,
+                             settle_band_abs_m, torque_window_s)
 
     step = None
     if step_final is not None:

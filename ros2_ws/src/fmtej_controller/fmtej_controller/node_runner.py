@@ -73,6 +73,25 @@ def effort_command(node, msg):
     return value
 
 
+def declare_parameters(node, specs, read_only=False):
+    """Declare the node parameters of :func:`fmtej_controller.parameters.parameter_specs`:
+    each with its default, description and range (floats get a floating-point range, ints an
+    integer range); the configuration dataclass stays the only place they are written."""
+    from rcl_interfaces.msg import FloatingPointRange, IntegerRange
+    for spec in specs:
+        descriptor = ParameterDescriptor(description=spec.description, read_only=read_only)
+        if spec.low is not None and spec.high is not None:
+            if isinstance(spec.default, bool) or not isinstance(spec.default, (int, float)):
+                raise TypeError(f'{spec.name}: a range needs a number, got {spec.default!r}')
+            if isinstance(spec.default, int):
+                descriptor.integer_range = [IntegerRange(
+                    from_value=int(spec.low), to_value=int(spec.high), step=0)]
+            else:
+                descriptor.floating_point_range = [FloatingPointRange(
+                    from_value=float(spec.low), to_value=float(spec.high), step=0.0)]
+        node.declare_parameter(spec.name, spec.default, descriptor)
+
+
 def refuse_use_sim_time_changes(node):
     """Make ``use_sim_time`` fixed once the node runs: switching clocks under a running timer
     stopped its commands and diagnostics without a word (its timers, stamps and the

@@ -1,7 +1,10 @@
 <?xml version="1.0"?>
 <!-- The rig's planar 2-link arm: shoulder driven (Faulhaber 2342L012 + 14:1 gearhead), elbow
-     passive, a camera marker at each link end. Numbers: fmtej_sim preset `rig` (docs/plant.md);
-     tests/test_urdf.py checks them and the forward kinematics against fmtej_controller.arm.
+     passive, a camera marker at each link end. This file is the one place of the arm's
+     numbers: fmtej_controller.rig reads the link lengths, centres of mass, masses and izz
+     for the controller node's default arm model and the simulator's `rig` preset
+     (docs/plant.md argues them); tests/test_urdf.py checks the forward kinematics of the
+     joint chain against fmtej_controller.arm.
      The arm moves in the x-y plane of base_link; both joints turn about z; a link's x axis
      runs along it, so q = 0 is the arm stretched along x (the core's convention).
      Used by robot_state_publisher from joint_states (shoulder) and vision/joint_states (elbow). -->
@@ -35,7 +38,7 @@
       <origin xyz="0.2 0 0" rpy="0 0 0"/>
       <mass value="0.25"/>
       <!-- izz about the centre of mass: the rod (0.25 * 0.4^2 / 12) plus the rotor reflected
-           through the gearhead (5.7e-7 kg m^2 * 14^2), as the preset has it -->
+           through the gearhead (5.7e-7 kg m^2 * 14^2) -->
       <inertia ixx="1e-5" ixy="0" ixz="0" iyy="0.003333" iyz="0" izz="0.003445053333333334"/>
     </inertial>
   </link>

@@ -8,12 +8,12 @@ per wall-clock second; the goal for case 2 at 1 ms is >= 20x).
 
 import argparse
 import statistics
+import sys
 import time
 
-from fmtej_controller.trajectories import trajectory_from_spec
 from fmtej_sim.experiment import simulate
 from fmtej_sim.plant import LOOP_FIELDS, Plant
-from fmtej_sim.scenario import apply_override, initial_state, load_scenario, validate
+from fmtej_sim.scenario import apply_override, load_scenario, parse, ScenarioError
 
 
 def _per_call_us(fn, calls):
@@ -32,13 +32,17 @@ def main(argv=None):
     parser.add_argument('--repeat', type=int, default=3, help='closed-loop runs (median shown)')
     args = parser.parse_args(argv)
 
-    scenario = load_scenario(args.scenario)
-    if args.plant:
-        scenario['plant'] = args.plant
-    for assignment in args.overrides:
-        apply_override(scenario, assignment)
-    scenario['controllers'] = [args.controller]
-    validate(scenario)
+    try:
+        scenario = load_scenario(args.scenario)
+        if args.plant:
+            scenario['plant'] = args.plant
+        for assignment in args.overrides:
+            apply_override(scenario, assignment)
+        scenario['controllers'] = [args.controller]
+        scenario = parse(scenario)
+    except ScenarioError as exc:
+        print(f'fmtej-bench-sim: {exc}', file=sys.stderr)
+        return 2
 
     factors = []
     for _ in range(args.repeat):
@@ -46,12 +50,11 @@ def main(argv=None):
         factors.append(metrics['real_time_factor'])
     factor = statistics.median(factors)
 
-    dt, duration = scenario['control_period'], scenario['duration']
-    q0, qd0 = initial_state(scenario, params.arm)
-    plant = Plant(params, q0, qd0)
+    dt, duration = scenario.control_period, scenario.duration
+    plant = Plant(params, scenario.q0, scenario.qd0)
     controller.reset()
     q, qd = plant.measure()
-    ref = trajectory_from_spec(scenario['trajectory']).sample(0.5)
+    ref = scenario.trajectory.sample(0.5)
     calls = 5000
     plant_us = _per_call_us(lambda: plant.step([0.2] * params.arm.a, dt), calls)
     ctrl_us = _per_call_us(lambda: controller.compute(q, qd, ref), calls)
@@ -61,7 +64,7 @@ def main(argv=None):
             f'loop: shoulder {params.shoulder_rate_hz:g} Hz / {params.shoulder_latency_s * 1e3:g} '
             f'ms, elbow {params.elbow_rate_hz:g} Hz / {params.elbow_latency_s * 1e3:g} ms, '
             f'actuation {params.actuation_delay_s * 1e3:g} ms')
-    print(f"scenario {scenario['name']}, plant {scenario['plant']}, controller "
+    print(f"scenario {scenario.name}, plant {scenario.plant_label}, controller "
           f'{args.controller}, control period {dt * 1e3:g} ms, {duration:g} s simulated, '
           f'{params.substeps} RK4 substeps; {loop}')
     print(f'closed loop: {factor:.1f}x faster than real time (median of {args.repeat}: '

@@ -27,16 +27,16 @@ PLANT_DT = 1e-3
 
 def case2_law(period):
     """The fmtej law of case 2 on the rig preset at ``period`` s, and the plant parameters."""
-    from fmtej_sim.experiment import controller_for
+    from fmtej_controller.registry import build_controller
     from fmtej_sim.presets import build_plant, loop_preset, preset_dict
-    from fmtej_sim.scenario import apply_override, load_scenario
+    from fmtej_sim.scenario import apply_override, load_scenario, parse
     scenario = load_scenario('case2')
-    for assignment in ('plant=rig', f'control_period={period}'):
+    for assignment in ('plant=rig', f'control_period={period}',
+                       f'controller.filter_cutoff_hz={FILTER_HZ}'):
         apply_override(scenario, assignment)
-    scenario.setdefault('controller', {})['filter_cutoff_hz'] = FILTER_HZ
     # The lockstep loop steps the plant itself: the serial drive is its shoulder path.
     params = build_plant({**preset_dict('rig'), **loop_preset('ideal')})
-    return controller_for(scenario, 'fmtej', params), params
+    return build_controller(params.arm, parse(scenario).config('fmtej')), params
 
 
 def lockstep(period=1e-3, sample_period=None, delay=0.0, serial_line=False, speed_delay=0.0,

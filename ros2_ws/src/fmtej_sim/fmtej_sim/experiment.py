@@ -22,17 +22,15 @@ import time
 import numpy as np
 
 from fmtej_controller.arm import kinematics_lists
-from fmtej_controller.laws import ControlOutput, INTERNAL_NAMES, LAW_NAMES, VARIANT_NAMES
+from fmtej_controller.laws import ControlOutput, INTERNAL_NAMES
 from fmtej_controller.registry import CONTROLLER_NAMES
 from fmtej_controller.metrics import compute_metrics, summary_table
 from fmtej_controller.sampling import at_stamp_resolution, SampledController
-from fmtej_controller.trajectories import trajectory_from_spec
 from fmtej_sim.loop import SensorLoop
-from fmtej_sim.plant import Plant
-from fmtej_sim.presets import build_plant, loop_names
-from fmtej_sim.scenario import (apply_override, builtin_names, controller_for, initial_state,
-                                load_scenario, METRIC_OPTIONS, plant_fields, ScenarioError,
-                                validate)
+from fmtej_sim.plant import Plant, PlantDiverged
+from fmtej_sim.presets import loop_names
+from fmtej_sim.scenario import (apply_override, builtin_names, controller_names, load_scenario,
+                                parse, ScenarioError)
 
 
 def _suffixes(names, count):
@@ -188,27 +186,74 @@ def write_timeseries(path, cols):
 
 
 def simulate(scenario, name):
-    """Run controller ``name`` on a validated scenario: (columns, metrics, params, controller).
+    """Run controller ``name`` on a :class:`fmtej_sim.scenario.Scenario` (:func:`parse`'s):
+    (columns, metrics, params, controller).
 
     The metrics are those of :func:`run_metrics` plus the wall time and real-time factor.
+
+    :raises fmtej_sim.plant.PlantDiverged: naming the controller, when the simulation blew up.
     """
-    params = build_plant(plant_fields(scenario))
-    trajectory = trajectory_from_spec(scenario['trajectory'])
-    q0, qd0 = initial_state(scenario, params.arm)
-    controller = controller_for(scenario, name, params)
-    dt, duration = float(scenario['control_period']), float(scenario['duration'])
-    cols, info = run_closed_loop(params, controller, trajectory, q0, qd0, dt, duration,
-                                 seed=int(scenario.get('seed', 0)))
-    options = dict(METRIC_OPTIONS, **(scenario.get('metrics') or {}))
-    metrics = run_metrics(cols, params.arm, trajectory, options, controller.config.torque_limit)
+    params, controller = scenario.plant, scenario.controller(name)
+    try:
+        cols, info = run_closed_loop(params, controller, scenario.trajectory, scenario.q0,
+                                     scenario.qd0, scenario.control_period, scenario.duration,
+                                     seed=scenario.seed)
+    except PlantDiverged as exc:
+        raise PlantDiverged(f'{name}: {exc}') from None
+    metrics = run_metrics(cols, params.arm, scenario.trajectory, scenario.metrics,
+                          controller.config.torque_limit)
     metrics.update(info)
     return cols, metrics, params, controller
 
 
-def run_scenario(scenario, controllers, out_dir, plots=True, log=print):
-    """Run every controller of a validated scenario; write the files; return the metrics."""
-    from fmtej_sim import plots as plotting   # matplotlib only when plotting
+RUN_FILES = ('summary.md', 'error_torque.png')
+"""What :func:`run_scenario` writes at the top of its folder, beside one folder per
+controller."""
+
+CONTROLLER_FILES = ('timeseries.csv', 'metrics.json', 'plot.png', 'fuzzy_internals.png')
+"""What :func:`run_scenario` writes in a controller's folder."""
+
+
+def prepare_out(out_dir):
+    """The output folder, emptied of an earlier run's files, before anything is simulated.
+
+    A folder that holds only what an earlier ``fmtej-experiment`` wrote there (its summary
+    and its controllers' folders) is cleared, so no controller of the earlier run is left
+    beside the new summary; a file, or a folder holding anything else, is a ScenarioError
+    (nothing that is not ours is deleted).
+    """
     out_dir = Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ScenarioError(f'--out {out_dir} is a file, not a folder')
+    if not out_dir.exists():
+        return out_dir
+    entries = sorted(out_dir.iterdir())
+    if not entries:
+        return out_dir
+    ours = (out_dir / 'summary.md').is_file()
+    foreign = [e.name for e in entries if not (
+        (e.is_file() and e.name in RUN_FILES)
+        or (e.is_dir() and e.name in CONTROLLER_NAMES
+            and all(f.is_file() and f.name in CONTROLLER_FILES for f in e.iterdir())))]
+    if not ours or foreign:
+        shown = ', '.join(foreign[:5] or [e.name for e in entries[:5]])
+        raise ScenarioError(f'--out {out_dir} holds files that are not an earlier '
+                            f'fmtej-experiment run ({shown}); choose an empty or a new folder')
+    for entry in entries:
+        if entry.is_dir():
+            for item in entry.iterdir():
+                item.unlink()
+            entry.rmdir()
+        else:
+            entry.unlink()
+    return out_dir
+
+
+def run_scenario(scenario, controllers, out_dir, plots=True, log=print):
+    """Run every controller of a parsed scenario into ``out_dir`` (:func:`prepare_out`);
+    write the files; return the metrics."""
+    from fmtej_sim import plots as plotting   # matplotlib only when plotting
+    out_dir = prepare_out(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     runs, rows = {}, {}
     for name in controllers:
@@ -218,11 +263,11 @@ def run_scenario(scenario, controllers, out_dir, plots=True, log=print):
         folder = out_dir / name
         folder.mkdir(exist_ok=True)
         write_timeseries(folder / 'timeseries.csv', cols)
-        record = {'scenario': scenario['name'], 'controller': name, 'metrics': metrics,
+        record = {'scenario': scenario.name, 'controller': name, 'metrics': metrics,
                   'config': _config_record(controller.config),
                   'initial_q_rad': cols_initial(cols, params.arm.n)}
         (folder / 'metrics.json').write_text(json.dumps(record, indent=2) + '\n')
-        title = f"{scenario['name']}: {name}"
+        title = f"{scenario.name}: {name}"
         if plots:
             plotting.plot_controller(cols, folder, name, title,
                                      torque_window_s=metrics['torque_window_start_s'])
@@ -237,18 +282,16 @@ def run_scenario(scenario, controllers, out_dir, plots=True, log=print):
             f"(t > {metrics['torque_window_start_s']:g} s)  "
             f"min|Ja~| {_fmt(metrics['min_abs_ja_eff_m'], '.3f')} m  "
             f"({metrics['real_time_factor']:.1f}x real time)")
-    params = build_plant(plant_fields(scenario))
-    dt, duration = float(scenario['control_period']), float(scenario['duration'])
     if plots:
         start = min(r['torque_window_start_s'] for r in rows.values())
         plotting.plot_error_and_torque(runs, out_dir / 'error_torque.png',
-                                       f"{scenario['name']}: all controllers",
-                                       torque_limit=min(params.torque_limit),
+                                       f"{scenario.name}: all controllers",
+                                       torque_limit=min(scenario.plant.torque_limit),
                                        torque_window_s=start)
-    summary = [f"# {scenario['name']}", '', scenario.get('description', ''), '',
-               f'Plant: `{_plant_label(scenario)}`, control period {dt * 1e3:g} ms, '
-               f'{duration:g} s simulated, seed {scenario.get("seed", 0)}.', '',
-               summary_table(rows), '']
+    summary = [f"# {scenario.name}", '', scenario.description, '',
+               f'Plant: `{scenario.plant_label}`, control period '
+               f'{scenario.control_period * 1e3:g} ms, {scenario.duration:g} s simulated, '
+               f'seed {scenario.seed}.', '', summary_table(rows), '']
     (out_dir / 'summary.md').write_text('\n'.join(summary))
     return rows
 
@@ -260,11 +303,6 @@ def cols_initial(cols, n):
 
 def _fmt(value, spec='6.2f'):
     return '   -  ' if value is None else f'{value:{spec}}'
-
-
-def _plant_label(scenario):
-    plant = scenario['plant']
-    return plant if isinstance(plant, str) else json.dumps(plant, sort_keys=True)
 
 
 def _config_record(config):
@@ -317,18 +355,20 @@ def main(argv=None):
             scenario['duration'] = args.duration
         if args.seed is not None:
             scenario['seed'] = args.seed
-        names = args.controllers or scenario.get('controllers') or list(LAW_NAMES)
-        if 'all' in names:     # every law: the paper's six and fmtej_rig, then any others
-            names = list(dict.fromkeys(list(LAW_NAMES + VARIANT_NAMES)
-                                       + [n for n in names if n != 'all']))
-        scenario['controllers'] = names
-        validate(scenario)
+        if args.controllers:
+            scenario['controllers'] = list(controller_names(args.controllers))
+        parsed = parse(scenario)
+        prepare_out(args.out)
     except ScenarioError as exc:
         print(f'fmtej-experiment: {exc}', file=sys.stderr)
         return 2
-    print(f"scenario {scenario['name']}, plant {_plant_label(scenario)}, "
-          f"{scenario['duration']:g} s -> {args.out}")
-    run_scenario(scenario, names, args.out, plots=not args.no_plots)
+    print(f"scenario {parsed.name}, plant {parsed.plant_label}, {parsed.duration:g} s -> "
+          f"{args.out}")
+    try:
+        run_scenario(parsed, parsed.controllers, args.out, plots=not args.no_plots)
+    except PlantDiverged as exc:
+        print(f'fmtej-experiment: {exc}', file=sys.stderr)
+        return 3
     print(f'wrote {Path(args.out) / "summary.md"}')
     return 0
 

@@ -30,7 +30,7 @@ import threading
 import time
 import tty
 
-from fmtej_controller.faulhaber import ERROR_REPLIES, RPM_TO_RAD_S
+from fmtej_controller.faulhaber import ERROR_REPLIES, MotorModel, RPM_TO_RAD_S
 from fmtej_sim.actuation import ActuationDelays
 
 UNKNOWN, INVALID, NOT_AVAILABLE, OVERTEMPERATURE = ERROR_REPLIES
@@ -39,9 +39,13 @@ BAUD_RATES = (600, 1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200)
 _LINE = re.compile(r'^(\d*)([A-Z]+)(-?\d+)?$')
 
 
+_RIG_MOTOR = MotorModel()
+
+
 @dataclass(frozen=True)
 class MotorParams:
-    """The emulated motor and gearhead (defaults: the issue's 2342L012 figures, 14:1 at 0.8).
+    """The emulated motor and gearhead (defaults: the drive node's model of the rig's,
+    :class:`fmtej_controller.faulhaber.MotorModel`: the 2342L012, 14:1 at 0.8).
 
     :param peak_time: how long the full peak current may flow before the limiter falls back to
         the continuous current (s; the I^2 t budget is (LPC^2 - LCC^2) peak_time).
@@ -49,13 +53,13 @@ class MotorParams:
         integral gain (V/(rpm s)).
     """
 
-    torque_constant: float = 13.4e-3
-    back_emf_constant: float = 1.4e-3
-    resistance: float = 1.9
-    gear_ratio: float = 14.0
-    gear_efficiency: float = 0.8
-    supply_voltage: float = 12.0
-    voltage_full_scale: int = 32767
+    torque_constant: float = _RIG_MOTOR.torque_constant
+    back_emf_constant: float = _RIG_MOTOR.back_emf_constant
+    resistance: float = _RIG_MOTOR.resistance
+    gear_ratio: float = _RIG_MOTOR.gear_ratio
+    gear_efficiency: float = _RIG_MOTOR.gear_efficiency
+    supply_voltage: float = _RIG_MOTOR.supply_voltage
+    voltage_full_scale: int = _RIG_MOTOR.voltage_full_scale
     peak_time: float = 2.0
     velocity_gain: float = 0.02
     velocity_integral: float = 0.5

@@ -27,9 +27,8 @@ import time
 
 import yaml
 
-from fmtej_sim.presets import build_plant, loop_names
-from fmtej_sim.scenario import (apply_override, initial_state, load_scenario, plant_fields,
-                                ScenarioError, validate)
+from fmtej_sim.presets import loop_names
+from fmtej_sim.scenario import apply_override, load_scenario, load_yaml, parse, ScenarioError
 
 
 GRAPH_KEYS = ('plant', 'initial_state', 'seed')
@@ -50,10 +49,8 @@ def installed_config(package, filename):
 
 def arm_parameters(arm):
     """The controller node's parameters describing ``arm`` (its model of the rig)."""
-    return {'link_lengths_m': [float(v) for v in arm.lengths],
-            'link_com_m': [float(v) for v in arm.com],
-            'link_masses_kg': [float(v) for v in arm.masses],
-            'link_inertias_kgm2': [float(v) for v in arm.inertias]}
+    from fmtej_controller.parameters import ARM_PARAMETERS
+    return {name: [float(v) for v in getattr(arm, field)] for name, field in ARM_PARAMETERS}
 
 
 def as_arguments(params):
@@ -71,7 +68,8 @@ def arm_arguments(arm):
 
 def graph_parameters(scenario, controller, control_rate_hz, time_scale, bag, camera=None,
                      lockstep=True):
-    """{node name: {parameter: value}} of plant, controller and recorder for a scenario.
+    """{node name: {parameter: value}} of plant, controller and recorder for a parsed scenario
+    (:func:`fmtej_sim.scenario.parse`).
 
     Starts from the installed config/fmtej_sim.yaml and config/fmtej_controller.yaml (what the
     launch files load) and sets what the scenario decides: the plant preset with its overrides
@@ -80,7 +78,8 @@ def graph_parameters(scenario, controller, control_rate_hz, time_scale, bag, cam
     over the ``rig`` camera preset, possibly empty) the plant renders camera frames instead of
     publishing the elbow, and a vision node (config/fmtej_vision.yaml) measures it.
     """
-    if not isinstance(scenario['trajectory'], str):
+    source = scenario.source
+    if not isinstance(source['trajectory'], str):
         raise ScenarioError('the controller node takes a paper trajectory by name '
                             '(case1, case2, section5)')
     params = {}
@@ -91,22 +90,20 @@ def graph_parameters(scenario, controller, control_rate_hz, time_scale, bag, cam
         for node, section in yaml.safe_load(
                 installed_config(package, filename).read_text()).items():
             params.setdefault(node, {}).update(section['ros__parameters'])
-    spec = scenario['plant']
+    spec = source['plant']
     spec = dict(spec) if isinstance(spec, dict) else {'preset': spec}
     preset = spec.pop('preset')
-    plant = build_plant(plant_fields(scenario))
-    q0, qd0 = initial_state(scenario, plant.arm)
-    dt = float(scenario['control_period'])
+    plant, q0, qd0, dt = scenario.plant, scenario.q0, scenario.qd0, scenario.control_period
     rate = 1.0 / dt if control_rate_hz is None else float(control_rate_hz)
     params['fmtej_plant'].update(
         preset=preset, plant_overrides=yaml.safe_dump(spec, default_flow_style=True).strip(),
         initial_q=[float(v) for v in q0], initial_qd=[float(v) for v in qd0],
-        seed=int(scenario.get('seed', 0)), sim_time=True, time_scale=float(time_scale),
+        seed=scenario.seed, sim_time=True, time_scale=float(time_scale),
         rate_hz=1.0 / dt, lockstep=bool(lockstep),
         wait_for_subscribers=2,         # the controller and the recorder
         wait_for_truth_subscribers=1)   # the recorder
     params['fmtej_controller'].update(
-        use_sim_time=True, controller=controller, trajectory=scenario['trajectory'],
+        use_sim_time=True, controller=controller, trajectory=source['trajectory'],
         control_rate_hz=rate, torque_limit_nm=float(min(plant.torque_limit)),
         lockstep=bool(lockstep), reference_at_zero=True,
         wait_for_state_subscribers=2 if lockstep else 0,    # the plant and the recorder
@@ -248,7 +245,8 @@ DRAIN_S = 0.3
 
 def run_graph(scenario, controller, out, control_rate_hz=None, time_scale=None, log=print,
               camera=None, domain=None, lockstep=True):
-    """Start plant, controller and recorder; stop at the duration; return the bag path.
+    """Start plant, controller and recorder for a parsed scenario
+    (:func:`fmtej_sim.scenario.parse`); stop at the duration; return the bag path.
 
     The plant holds at t = 0 until the controller and the recorder have matched its
     joint_states, and ends itself at the scenario's duration (``stop_after_s``); then, after
@@ -265,7 +263,7 @@ def run_graph(scenario, controller, out, control_rate_hz=None, time_scale=None, 
     bag = out / 'bag'
     if bag.exists():
         raise ScenarioError(f'{bag} exists: choose another --out or remove it')
-    duration = float(scenario['duration'])
+    duration = scenario.duration
     if camera is not None and lockstep:
         # The vision node stands between the camera and the controller, outside the lockstep
         # handshake (and publishes best effort): that loop runs on the wall-clock schedule.
@@ -375,7 +373,7 @@ def main(argv=None):
         if args.duration is not None:
             scenario['duration'] = args.duration
         scenario['controllers'] = [args.controller]
-        validate(scenario)
+        parsed = parse(scenario)
         camera = None
         if args.vision or args.camera:
             camera = {}
@@ -383,12 +381,12 @@ def main(argv=None):
                 key, sep, text = item.partition('=')
                 if not sep:
                     raise ScenarioError(f'--camera needs FIELD=VALUE, got {item!r}')
-                camera[key.strip()] = yaml.safe_load(text)
+                camera[key.strip()] = load_yaml(text, f'--camera {key.strip()}')
         if args.time_scale is not None and not (args.time_scale > 0
                                                 and math.isfinite(args.time_scale)):
             raise ScenarioError(f'--time-scale must be a positive number, got '
                                 f'{args.time_scale}')
-        bag = run_graph(scenario, args.controller, args.out, args.control_rate,
+        bag = run_graph(parsed, args.controller, args.out, args.control_rate,
                         args.time_scale, camera=camera, domain=args.domain,
                         lockstep=not args.no_lockstep)
     except GraphStopped as exc:

@@ -34,7 +34,7 @@ import numpy as np
 
 from fmtej_sim.experiment import simulate
 from fmtej_sim.presets import LOOP_PRESETS
-from fmtej_sim.scenario import apply_override, load_scenario, validate
+from fmtej_sim.scenario import apply_override, load_scenario, parse
 
 LAWS = ('mtej', 'mtej_i100', 'mtej_i250', 'fmtej', 'fmtej_rig')
 
@@ -75,8 +75,8 @@ BOUNDS = (
 
 
 def scenario_for(case, plant, loop, assignments=(), duration=None, seed=0):
-    """A validated scenario: ``case`` on ``plant`` through ``loop`` (a loop preset name), then
-    the ``assignments`` (``--set`` style)."""
+    """The parsed scenario (:func:`fmtej_sim.scenario.parse`): ``case`` on ``plant`` through
+    ``loop`` (a loop preset name), then the ``assignments`` (``--set`` style)."""
     scenario = load_scenario(case)
     apply_override(scenario, f'plant={plant}')
     apply_override(scenario, f'plant.loop={loop}')
@@ -85,8 +85,7 @@ def scenario_for(case, plant, loop, assignments=(), duration=None, seed=0):
     if duration is not None:
         scenario['duration'] = duration
     scenario['seed'] = seed
-    validate(scenario)
-    return scenario
+    return parse(scenario)
 
 
 def run_one(task):

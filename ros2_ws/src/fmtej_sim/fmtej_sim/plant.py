@@ -41,6 +41,11 @@ class PlantConfigError(ValueError):
     """Plant parameters that describe no physical plant; the message says what to change."""
 
 
+class PlantDiverged(ArithmeticError):
+    """The simulated state stopped being finite: the parameters (a tiny inertia, an enormous
+    gain) make the integration blow up at the plant's step size."""
+
+
 LOOP_FIELDS = ('shoulder_rate_hz', 'shoulder_latency_s', 'shoulder_jitter_s', 'elbow_rate_hz',
                'elbow_latency_s', 'elbow_jitter_s', 'actuation_delay_s', 'actuation_jitter_s')
 """The :class:`PlantParams` fields of the loop's timing (docs/plant.md, 'The loop')."""
@@ -363,6 +368,11 @@ class Plant:
         h = dt / p.substeps
         for _ in range(p.substeps):
             self._substep(tau, h)
+        if not math.isfinite(sum(self.x)):
+            raise PlantDiverged(
+                f'the simulated arm diverged at t = {self.t:.4f} s (its state is no longer '
+                'finite): check the arm\'s masses and inertias against the gains and the '
+                'torque limit, or raise substeps')
         return tau_a
 
     def _gauss(self):

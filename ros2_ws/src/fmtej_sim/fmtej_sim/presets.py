@@ -9,6 +9,8 @@ import copy
 import math
 
 from fmtej_controller.arm import PlanarArm
+from fmtej_controller.faulhaber import MotorModel
+from fmtej_controller.rig import rig_arm_fields
 from fmtej_sim.plant import LOOP_FIELDS, PlantConfigError, PlantParams
 
 # Viscous damping of the passive elbow (N m s/rad). The paper gives none. An elbow on a pair of
@@ -17,11 +19,11 @@ from fmtej_sim.plant import LOOP_FIELDS, PlantConfigError, PlantParams
 # effect with numbers), so the value is a preset field that every scenario can change.
 ELBOW_DAMPING = 0.005
 
-# Faulhaber 2342L012 with a 14:1 planetary gearhead (docs/plant.md): reflected rotor inertia
-# 5.7e-7 kg m^2 * 14^2, IE2-512 encoder = 2048 counts/rev at the motor, 28672 at the joint.
-RIG_GEAR_RATIO = 14.0
-RIG_ROTOR_INERTIA = 5.7e-7
-RIG_ENCODER_COUNTS = 2048 * RIG_GEAR_RATIO
+# Faulhaber 2342L012 with a 14:1 planetary gearhead (docs/plant.md), as the drive node models
+# it (fmtej_controller.faulhaber.MotorModel): the IE2-512 encoder's counts per motor turn times
+# the gear ratio at the joint. The rotor's reflected inertia is in the URDF's link 1.
+_MOTOR = MotorModel()
+RIG_ENCODER_COUNTS = _MOTOR.encoder_counts * abs(_MOTOR.gear_ratio)
 
 LOOP_PRESETS = {
     # Every sensor read and every command applied at each control tick: the offline ideal.
@@ -61,10 +63,9 @@ PRESETS = {
         **LOOP_PRESETS['ideal'],            # the paper's simulation: measure, compute, act
     },
     'rig': {
-        # 0.4 m links (paper); aluminium bars of 0.25 and 0.15 kg treated as uniform rods.
-        'arm': {'lengths': [0.4, 0.4], 'com': [0.2, 0.2], 'masses': [0.25, 0.15],
-                'inertias': [0.25 * 0.4 ** 2 / 12 + RIG_ROTOR_INERTIA * RIG_GEAR_RATIO ** 2,
-                             0.15 * 0.4 ** 2 / 12],
+        # The rig's links from its URDF (fmtej_controller.rig): 0.4 m links (paper), aluminium
+        # bars of 0.25 and 0.15 kg treated as uniform rods, the rotor reflected on link 1.
+        'arm': {**{k: list(v) for k, v in rig_arm_fields().items()},
                 'active': [0], 'task': ['y'], 'gravity': 0.0},
         'viscous': [0.01, ELBOW_DAMPING],   # gearhead and bearing losses at the joint
         'coulomb': [0.05, 0.0],             # gearhead + brush friction at the joint

@@ -26,7 +26,7 @@ import time
 import numpy as np
 
 from fmtej_sim.experiment import simulate
-from fmtej_sim.scenario import apply_override, load_scenario, validate
+from fmtej_sim.scenario import apply_override, load_scenario, parse
 
 PAPER_LAWS = ('mtej', 'mtej_i100', 'mtej_i250', 'fmtej')
 
@@ -54,8 +54,7 @@ def _scenario(base, *assignments):
     scenario = load_scenario(base)
     for assignment in assignments:
         apply_override(scenario, assignment)
-    validate(scenario)
-    return scenario
+    return parse(scenario)
 
 
 def _mm(value, digits=3):
@@ -114,7 +113,7 @@ class Report:
         start = time.perf_counter()
         cols, metrics, params, controller = simulate(scenario, name)
         self.runs += 1
-        self.log(f'  {scenario["name"]:>10s} {name:10s} ss {_mm(metrics["steady_state_error_m"])}'
+        self.log(f'  {scenario.name:>10s} {name:10s} ss {_mm(metrics["steady_state_error_m"])}'
                  f' mm ({time.perf_counter() - start:.1f} s)')
         return cols, metrics, controller
 

@@ -1,25 +1,35 @@
-"""Scenarios: plant, controller settings, trajectory, initial state, timing, as plain data.
+"""Scenarios: plant, controller settings, trajectory, initial state, timing.
 
-A scenario is a mapping with the keys of :data:`SCENARIO_KEYS` (documented with units in
-docs/scenarios.md). The built-ins reproduce the paper's cases; a YAML file may name one of them
-under ``base`` and override what differs. ``--set dotted.key=value`` overrides work on the same
-mapping, so every field is reachable from the command line. Unknown keys are errors: a typo must
-never silently run the default.
+A scenario is written as a mapping with the keys of :data:`SCENARIO_KEYS` (documented with
+units in docs/scenarios.md). The built-ins reproduce the paper's cases; a YAML file may name one
+of them under ``base`` and override what differs. ``--set dotted.key=value`` overrides work on
+the same mapping, so every field is reachable from the command line. Unknown keys are errors: a
+typo must never silently run the default.
+
+:func:`parse` reads the mapping once, at the edge, into a :class:`Scenario`: the built plant
+parameters, trajectory, initial state, controller configurations and metric options, every
+field checked (with the field's name and allowed range in the error) before anything runs.
+Everything that runs a scenario takes that object.
 """
 
 import copy
 import dataclasses
+import json
 import math
 from pathlib import Path
+import re
+from typing import Any, Mapping
 
 import yaml
 
 from fmtej_controller.fuzzy import breakpoints_for_reading, FuzzyParams
-from fmtej_controller.laws import DEFAULT_FUZZY_READING, LAW_NAMES, LawConfig
+from fmtej_controller.laws import DEFAULT_FUZZY_READING, LAW_NAMES, LawConfig, VARIANT_NAMES
+from fmtej_controller.metrics import check_metric_options, MetricsError
 from fmtej_controller.observer import ObserverConfig
 from fmtej_controller.registry import (build_controller, config_class, config_fields,
                                        CONTROLLER_NAMES, controller_config, SHARED_FIELDS)
-from fmtej_controller.trajectories import trajectory_from_spec
+from fmtej_controller.trajectories import TaskTrajectory, trajectory_from_spec
+from fmtej_sim.plant import PlantParams
 from fmtej_sim.presets import build_plant, loop_preset, preset_dict, preset_names
 
 
@@ -37,12 +47,13 @@ SCENARIO_KEYS = {
              'arm: {...}}',
     'controller': 'LawConfig overrides applied to every controller (kp, kd, ki, e_max, ...)',
     'controller_overrides': 'mapping controller name -> LawConfig overrides for that one',
-    'controllers': 'controllers run when --controller is not given (list of names)',
+    'controllers': 'controllers run when --controller is not given (a non-empty list of '
+                   "names; all: the paper's six laws and fmtej_rig)",
     'trajectory': 'paper name (case1, case2, section5) or a trajectory spec',
     'initial_state': '{q: [rad...], qd: [rad/s...]} or {end_effector: [x, y], branch: +1|-1}',
     'control_period': 'controller period dt (s)',
     'duration': 'simulated time (s)',
-    'seed': 'seed of the measurement noise',
+    'seed': 'seed of the measurement noise (an integer >= 0)',
     'metrics': '{transient_s, final_window_s, settle_band_percent, settle_band_abs_m, '
                'torque_window_s}',
 }
@@ -78,6 +89,40 @@ BUILTIN = {
 _FUZZY_FIELDS = {f.name for f in dataclasses.fields(FuzzyParams)}
 _OBSERVER_FIELDS = {f.name for f in dataclasses.fields(ObserverConfig)}
 
+REPLACED_KEYS = ('initial_state', 'trajectory')
+"""Keys whose value a file replaces whole instead of merging into the base's: each has
+alternative forms (``q``/``qd`` or ``end_effector``/``branch``; a name or a spec), and a merge
+would mix the base's form with the new one."""
+
+MEMORY_PER_STEP_B = 2000
+"""Memory one control step of an offline run needs at its peak (bytes): the loop's logs (0.85
+to 1.13 kB per step, measured with tracemalloc over 4-8 s runs of fmtej, fmtej_rig and ann)
+plus the rows of the time-series CSV being written (about 0.85 kB more). A run that would need
+more than the memory available is refused before it starts."""
+
+
+class _Loader(yaml.SafeLoader):
+    """YAML as a scenario reads it: ``1e-3`` and ``2.0e9`` are floats too (YAML 1.2). PyYAML's
+    YAML 1.1 rules read them as strings, so ``--set controller.kp=1e3`` failed with a type
+    error about a string."""
+
+
+_Loader.add_implicit_resolver(
+    'tag:yaml.org,2002:float',
+    re.compile(r'^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$'), list('-+0123456789'))
+
+
+def load_yaml(text, where):
+    """Plain data from YAML ``text``; a syntax error is a ScenarioError naming ``where`` and
+    the line and column."""
+    try:
+        return yaml.load(text, Loader=_Loader)     # a SafeLoader: plain data only
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, 'problem_mark', None)
+        at = f' (line {mark.line + 1}, column {mark.column + 1})' if mark is not None else ''
+        problem = getattr(exc, 'problem', None) or str(exc).splitlines()[0]
+        raise ScenarioError(f'{where}: not valid YAML{at}: {problem}') from None
+
 
 def builtin_names():
     return tuple(BUILTIN)
@@ -92,8 +137,7 @@ def load_scenario(name_or_path):
         if not path.is_file():
             raise ScenarioError(f'no built-in scenario or file {name_or_path!r}; built-ins: '
                                 f'{builtin_names()}')
-        with open(path, encoding='utf-8') as handle:
-            data = yaml.safe_load(handle) or {}
+        data = load_yaml(path.read_text(encoding='utf-8'), str(path)) or {}
         if not isinstance(data, dict):
             raise ScenarioError(f'{path}: a scenario file must hold a mapping')
         base = data.pop('base', None)
@@ -103,14 +147,15 @@ def load_scenario(name_or_path):
         _check_keys(data, SCENARIO_KEYS, str(path))
         scenario = _merge(scenario, data)
         scenario.setdefault('name', path.stem)
-    validate(scenario)
+    parse(scenario)
     return scenario
 
 
 def _merge(base, override):
     out = copy.deepcopy(base)
     for key, value in override.items():
-        if isinstance(value, dict) and isinstance(out.get(key), dict):
+        if (isinstance(value, dict) and isinstance(out.get(key), dict)
+                and key not in REPLACED_KEYS):
             out[key] = _merge(out[key], value)
         else:
             out[key] = copy.deepcopy(value)
@@ -129,15 +174,18 @@ def apply_override(scenario, assignment):
         raise ScenarioError(f'--set needs dotted.key=value, got {assignment!r}')
     key, _, text = assignment.partition('=')
     path = key.strip().split('.')
-    try:
-        value = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ScenarioError(f'--set {key}: value {text!r} is not valid YAML: {exc}') from None
+    value = load_yaml(text, f'--set {key}: value {text!r}')
     if path[0] not in SCENARIO_KEYS or path[0] == 'base':
         raise ScenarioError(f'--set {key}: unknown key {path[0]!r}; known: '
                             f'{sorted(set(SCENARIO_KEYS) - {"base"})}')
     if path[0] == 'plant' and len(path) > 1 and isinstance(scenario.get('plant'), str):
         scenario['plant'] = {'preset': scenario['plant']}
+    if path[0] == 'initial_state' and len(path) == 2 and isinstance(
+            scenario.get('initial_state'), dict):
+        # One form or the other: setting q drops an end-effector start, and the reverse.
+        for drop in {'q': ('end_effector', 'branch'), 'qd': ('end_effector', 'branch'),
+                     'end_effector': ('q', 'qd'), 'branch': ('q', 'qd')}.get(path[1], ()):
+            scenario['initial_state'].pop(drop, None)
     node = scenario
     for part in path[:-1]:
         node = node.setdefault(part, {})
@@ -235,11 +283,6 @@ def _observer_config(name, spec):
     return dataclasses.replace(base, **spec)
 
 
-def controller_for(scenario, name, plant):
-    """The controller object of ``name`` for this scenario's arm."""
-    return build_controller(plant.arm, controller_config_for(scenario, name, plant))
-
-
 def initial_state(scenario, arm):
     """(q0, qd0) lists from the scenario's initial_state (IK for an end-effector start)."""
     spec = scenario['initial_state']
@@ -260,6 +303,9 @@ def initial_state(scenario, arm):
         raise ScenarioError("initial_state needs 'q' (and 'qd') or 'end_effector'")
     if len(q) != arm.n or len(qd) != arm.n:
         raise ScenarioError(f'initial_state needs {arm.n} angles and rates')
+    for key, values in (('q', q), ('qd', qd)):
+        if not all(math.isfinite(v) for v in values):
+            raise ScenarioError(f'initial_state.{key} must be finite numbers, got {values}')
     return q, qd
 
 
@@ -276,29 +322,138 @@ def two_link_inverse_kinematics(lengths, x, y, branch=1):
     return [q1, q2]
 
 
-def validate(scenario):
-    """Check every field; raise ScenarioError naming the first bad one."""
+@dataclasses.dataclass(frozen=True)
+class Scenario:
+    """A scenario read once by :func:`parse`: every field checked and built.
+
+    :param source: the mapping it was parsed from (plain data: what a graph hands its nodes).
+    """
+
+    name: str
+    description: str
+    plant: PlantParams
+    trajectory: TaskTrajectory
+    q0: tuple[float, ...]
+    qd0: tuple[float, ...]
+    controllers: tuple[str, ...]
+    configs: Mapping[str, Any]
+    control_period: float
+    duration: float
+    seed: int
+    metrics: Mapping[str, float]
+    source: Mapping[str, Any]
+
+    @property
+    def steps(self) -> int:
+        """Control ticks of the run: round(duration / control_period)."""
+        return int(round(self.duration / self.control_period))
+
+    @property
+    def plant_label(self) -> str:
+        """The plant as the scenario names it: a preset, or its mapping as JSON."""
+        plant = self.source['plant']
+        return plant if isinstance(plant, str) else json.dumps(plant, sort_keys=True)
+
+    def config(self, name: str) -> Any:
+        """The configuration of controller ``name`` in this scenario (those of
+        :attr:`controllers` were built by :func:`parse`; another is built now)."""
+        if name in self.configs:
+            return self.configs[name]
+        return _converted(lambda: controller_config_for(self.source, name, self.plant))
+
+    def controller(self, name: str) -> Any:
+        """A fresh controller object of ``name`` for this scenario's arm."""
+        return build_controller(self.plant.arm, self.config(name))
+
+    def __reduce__(self):
+        # Pickled as its source and parsed again (for a worker process): the arm model holds
+        # generated functions, which do not pickle.
+        return parse, (copy.deepcopy(dict(self.source)),)
+
+
+def controller_names(names: Any) -> tuple[str, ...]:
+    """The controller names of a list, ``all`` expanded to the paper's six laws and fmtej_rig
+    (then the list's other names); a ScenarioError for an empty list or an unknown name."""
+    if isinstance(names, str) or not isinstance(names, (list, tuple)) or not names:
+        raise ScenarioError(f'controllers must be a non-empty list of {CONTROLLER_NAMES} or '
+                            f'all, got {names!r}')
+    if 'all' in names:
+        names = list(LAW_NAMES + VARIANT_NAMES) + [n for n in names if n != 'all']
+    for name in names:
+        if name not in CONTROLLER_NAMES:
+            raise ScenarioError(f'unknown controller {name!r}; choose from '
+                                f'{CONTROLLER_NAMES} or all')
+    return tuple(dict.fromkeys(names))
+
+
+def _converted(build):
+    """``build()``, with a constructor's ValueError or TypeError as a ScenarioError."""
+    try:
+        return build()
+    except ScenarioError:
+        raise
+    except (ValueError, TypeError) as exc:
+        raise ScenarioError(str(exc)) from None
+
+
+def available_memory_b() -> int | None:
+    """MemAvailable of /proc/meminfo in bytes, or None where there is none."""
+    try:
+        with open('/proc/meminfo', encoding='ascii') as handle:
+            for line in handle:
+                if line.startswith('MemAvailable:'):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        return None
+    return None
+
+
+def parse(scenario: Mapping[str, Any]) -> Scenario:
+    """The :class:`Scenario` of a mapping, or a ScenarioError naming the first bad field (and
+    what it allows), before anything is simulated."""
     _check_keys(scenario, SCENARIO_KEYS, 'scenario')
     for key in ('plant', 'trajectory', 'initial_state', 'control_period', 'duration'):
         if key not in scenario:
             raise ScenarioError(f'scenario is missing {key!r} ({SCENARIO_KEYS[key]})')
     for key in ('control_period', 'duration'):
         value = scenario[key]
-        if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+        if (isinstance(value, bool) or not isinstance(value, (int, float))
+                or not math.isfinite(value) or value <= 0):
             raise ScenarioError(f'{key} must be a positive number of seconds, got {value!r}')
-    if scenario['duration'] < 2 * scenario['control_period']:
+    dt, duration = float(scenario['control_period']), float(scenario['duration'])
+    if duration < 2 * dt:
         raise ScenarioError('duration must cover at least two control periods')
-    if not isinstance(scenario.get('seed', 0), int):
-        raise ScenarioError('seed must be an integer')
+    seed = scenario.get('seed', 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ScenarioError(f'seed must be an integer >= 0, got {seed!r}')
+    names = controller_names(scenario.get('controllers', list(LAW_NAMES)))
     metrics = scenario.get('metrics') or {}
+    if not isinstance(metrics, dict):
+        raise ScenarioError(f'metrics must be a mapping of {sorted(METRIC_OPTIONS)}')
     _check_keys(metrics, METRIC_OPTIONS, 'metrics')
+    options = dict(METRIC_OPTIONS, **metrics)
+    steps = int(round(duration / dt))
     try:
-        plant = build_plant(plant_fields(scenario))
-        trajectory_from_spec(scenario['trajectory'])
-        initial_state(scenario, plant.arm)
-        for name in scenario.get('controllers', LAW_NAMES):
-            controller_config_for(scenario, name, plant)
-    except ScenarioError:
-        raise
-    except (ValueError, TypeError) as exc:
-        raise ScenarioError(str(exc)) from None
+        # The time series spans steps - 1 periods: the metric windows must fit in that.
+        check_metric_options((steps - 1) * dt, **options)
+    except MetricsError as exc:
+        raise ScenarioError(f'metrics (duration {duration:g} s): {exc}') from None
+    available, need = available_memory_b(), steps * MEMORY_PER_STEP_B
+    if available is not None and need > available:
+        raise ScenarioError(
+            f'duration {duration:g} s at control_period {dt:g} s is {steps} steps, about '
+            f'{need / 1e9:.3g} GB of time series; this machine has {available / 1e9:.3g} GB '
+            'available: shorten duration or lengthen control_period')
+    plant = _converted(lambda: build_plant(plant_fields(scenario)))
+    trajectory = _converted(lambda: trajectory_from_spec(scenario['trajectory']))
+    if trajectory.dim != plant.arm.m:
+        raise ScenarioError(f'the trajectory has {trajectory.dim} coordinates but the arm '
+                            f'controls {plant.arm.m} ({", ".join(plant.arm.task)})')
+    q0, qd0 = _converted(lambda: initial_state(scenario, plant.arm))
+    configs = {name: _converted(lambda: controller_config_for(scenario, name, plant))
+               for name in names}
+    return Scenario(name=str(scenario.get('name', 'scenario')),
+                    description=str(scenario.get('description', '')), plant=plant,
+                    trajectory=trajectory, q0=tuple(q0), qd0=tuple(qd0), controllers=names,
+                    configs=configs, control_period=dt, duration=duration, seed=seed,
+                    metrics=options, source=copy.deepcopy(dict(scenario)))

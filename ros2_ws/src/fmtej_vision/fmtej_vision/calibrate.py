@@ -48,6 +48,18 @@ def _render(preset, points, seed):
     return camera, camera.render_points(points)
 
 
+def _hue(text):
+    """An OpenCV hue in [0, 180) (half degrees), for argparse."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'not a number: {text!r}') from None
+    if not 0.0 <= value < 180.0:
+        raise argparse.ArgumentTypeError(f'{text} is not an OpenCV hue: 0 <= hue < 180 '
+                                         '(half degrees: red 0, green 60, blue 120)')
+    return value
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(prog='fmtej-calibrate', description=__doc__.split('\n')[0])
     src = ap.add_mutually_exclusive_group(required=True)
@@ -56,7 +68,8 @@ def main(argv=None):
                      help='calibrate from a frame of the simulated camera (fmtej_sim)')
     ap.add_argument('--points-file', help='YAML with points: [[x, y], ...] in m (default: the '
                     'built-in 6-marker target)')
-    ap.add_argument('--hue', type=float, default=0.0, help='reference marker hue (0..179)')
+    ap.add_argument('--hue', type=_hue, default=0.0,
+                    help='reference marker hue (OpenCV hue units, 0 <= hue < 180)')
     ap.add_argument('--camera-matrix', help='K, 9 numbers row-major (px), to undistort')
     ap.add_argument('--distortion', help='OpenCV k1 k2 p1 p2 k3, to undistort')
     ap.add_argument('--camera-preset', default='rig', help='fmtej_sim camera preset (--render)')

@@ -1,0 +1,94 @@
+"""The rig's arm, read from its URDF: the one file that holds its mechanical numbers (pure).
+
+``urdf/fmtej_arm.urdf`` is what robot_state_publisher and RViz draw; the controller node's
+default arm model (its ``link_*`` parameters) and the simulator's ``rig`` preset
+(:mod:`fmtej_sim.presets`) are read from it here, so a changed link is changed once. The
+motor and gearhead figures live in :class:`fmtej_controller.faulhaber.MotorModel`.
+
+The URDF's conventions (checked when it is read): a chain ``base_link`` - ``shoulder`` -
+``link1`` - ``elbow`` - ``link2`` - ``tip`` - ``tip_link``, every joint turning about z, a
+link's x axis along it; a link's length is the x offset of the next joint's origin, its
+centre of mass the x of its inertial origin, its inertia the ``izz`` about that centre (the
+reflected rotor is in link 1's).
+"""
+
+import functools
+from pathlib import Path
+import xml.etree.ElementTree as ET
+
+URDF_NAME = 'fmtej_arm.urdf'
+
+CHAIN = (('shoulder', 'link1', 'elbow'), ('elbow', 'link2', 'tip'))
+"""(joint, link, the next joint) along the arm."""
+
+
+class UrdfError(ValueError):
+    """A URDF that does not describe the planar 2-link arm this project models."""
+
+
+def urdf_path() -> Path:
+    """The arm's URDF: beside the sources (``<package>/urdf``), or in the install's share
+    folder (``<prefix>/lib/pythonX.Y/site-packages/fmtej_controller`` ->
+    ``<prefix>/share/fmtej_controller/urdf``, colcon's and apt's layout)."""
+    here = Path(__file__).parent
+    candidates = (here.parent / 'urdf' / URDF_NAME,
+                  here.parents[3] / 'share' / 'fmtej_controller' / 'urdf' / URDF_NAME
+                  if len(here.parents) > 3 else None)
+    for path in candidates:
+        if path is not None and path.is_file():
+            return path
+    raise UrdfError(f'{URDF_NAME} not found beside {here} (looked in '
+                    f'{", ".join(str(p) for p in candidates if p is not None)})')
+
+
+def _floats(element, attribute, where, count=None):
+    text = element.get(attribute) if element is not None else None
+    if text is None:
+        raise UrdfError(f'{where}: no {attribute}')
+    try:
+        values = [float(v) for v in text.split()]
+    except ValueError:
+        raise UrdfError(f'{where}: {attribute}={text!r} is not numbers') from None
+    if count is not None and len(values) != count:
+        raise UrdfError(f'{where}: {attribute} needs {count} numbers, got {text!r}')
+    return values
+
+
+def arm_fields_from_urdf(text: str) -> dict[str, tuple[float, ...]]:
+    """{lengths, com, masses, inertias} of :class:`fmtej_controller.arm.PlanarArm` from the
+    text of the arm's URDF; a :class:`UrdfError` naming what is missing or not planar."""
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError as exc:
+        raise UrdfError(f'not valid XML: {exc}') from None
+    joints = {j.get('name'): j for j in root.findall('joint')}
+    links = {k.get('name'): k for k in root.findall('link')}
+    out = {'lengths': [], 'com': [], 'masses': [], 'inertias': []}
+    for joint, link, nxt in CHAIN:
+        for name, table in ((joint, joints), (nxt, joints), (link, links)):
+            if name not in table:
+                raise UrdfError(f'no {name!r} in the URDF')
+        if joints[nxt].find('parent').get('link') != link:
+            raise UrdfError(f'joint {nxt!r} must hang from {link!r}')
+        axis = joints[joint].find('axis')
+        if axis is not None and _floats(axis, 'xyz', f'joint {joint}', 3) != [0.0, 0.0, 1.0]:
+            raise UrdfError(f'joint {joint!r} must turn about z (the arm is planar)')
+        x, y, _ = _floats(joints[nxt].find('origin'), 'xyz', f'joint {nxt} origin', 3)
+        inertial = links[link].find('inertial')
+        cx, cy, _ = _floats(inertial.find('origin') if inertial is not None else None, 'xyz',
+                            f'link {link} inertial origin', 3)
+        if y != 0.0 or cy != 0.0:
+            raise UrdfError(f'link {link!r}: the next joint and the centre of mass must lie on '
+                            'its x axis')
+        out['lengths'].append(x)
+        out['com'].append(cx)
+        out['masses'].append(_floats(inertial.find('mass'), 'value', f'link {link} mass', 1)[0])
+        out['inertias'].append(_floats(inertial.find('inertia'), 'izz',
+                                       f'link {link} inertia', 1)[0])
+    return {k: tuple(v) for k, v in out.items()}
+
+
+@functools.lru_cache(maxsize=1)
+def rig_arm_fields() -> dict[str, tuple[float, ...]]:
+    """The rig's arm of :func:`urdf_path`'s URDF (:func:`arm_fields_from_urdf`)."""
+    return arm_fields_from_urdf(urdf_path().read_text(encoding='utf-8'))
