@@ -313,3 +313,22 @@ def test_the_gains_default_to_the_chosen_laws_own_with_their_ranges(law, ki):
     finally:
         node.destroy_node()
         rclpy.try_shutdown(context=context)
+
+
+def test_the_neural_network_baseline_runs_in_the_node_with_fixed_settings():
+    """controller: ann builds the section-5 baseline through the registry; it has no gains
+    to retune, so its shared settings are read-only and the laws' gains are not declared."""
+    from fmtej_controller.ann import AdaptiveNeuralController
+    context = Context()
+    rclpy.init(context=context)
+    node = ControllerNode(context=context, parameter_overrides=TABLE5_ARM + [
+        Parameter('controller', value='ann'), Parameter('torque_limit_nm', value=0.4)])
+    try:
+        assert isinstance(node._controller, AdaptiveNeuralController)
+        assert node._controller.config.torque_limit == 0.4
+        assert not node.has_parameter('kp')
+        refused = node.set_parameters([Parameter('torque_limit_nm', value=0.3)])[0]
+        assert not refused.successful and node._controller.config.torque_limit == 0.4
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)

@@ -8,8 +8,11 @@ import pytest
 from fmtej_controller.fuzzy import (
     breakpoints_for_reading, four_set_memberships, FuzzyConfigError, FuzzyGainTuner,
     FuzzyParams)
+from fmtej_controller.laws import DEFAULT_FUZZY_READING, LawConfig
 
-DEFAULT = FuzzyParams()
+# The rule tests below pick inputs against reading 'a''s breakpoints (L1 0.01 m/s and
+# 0.005 m/s^2, L2 0.1 and 0.2), on which they were written; FuzzyParams() is reading 'b'.
+DEFAULT = FuzzyParams(**breakpoints_for_reading('a'))
 WIDE = FuzzyParams(output_spread=1.0)
 
 
@@ -106,7 +109,7 @@ def _clipped_p_centroid(lo, hi, c, spread=0.5):
 def test_integrator_opens_when_rate_and_acceleration_vanish():
     # e' = e'' = 0: RN = RP = AN = AP = 1/2, so only P rules fire, at 1/2 (Table 2).
     lo, hi = DEFAULT.d1_range
-    d1, _ = FuzzyGainTuner().evaluate(0.0, 0.0, 0.0)
+    d1, _ = FuzzyGainTuner(DEFAULT).evaluate(0.0, 0.0, 0.0)
     assert d1 > 0.0
     assert d1 == pytest.approx(_clipped_p_centroid(lo, hi, 0.5), abs=1e-15)
     assert d1 == pytest.approx(11.0 / 36.0, abs=1e-15)   # on (-0.5, 0.5)
@@ -120,7 +123,7 @@ def test_integrator_opens_for_small_rate_and_acceleration(de, dde):
     _, rn, rp, _ = four_set_memberships(de, p.L1_rate, p.L2_rate)
     _, an, ap, _ = four_set_memberships(dde, p.L1_accel, p.L2_accel)
     c = min(max(rn, rp), max(an, ap))
-    d1, _ = FuzzyGainTuner().evaluate(0.0, de, dde)
+    d1, _ = FuzzyGainTuner(DEFAULT).evaluate(0.0, de, dde)
     assert d1 > 0.0
     assert d1 == pytest.approx(_clipped_p_centroid(lo, hi, c), abs=1e-12)
 
@@ -131,7 +134,7 @@ def test_large_rate_closes_integrator_to_lone_n_triangle(de, dde):
     # |e'| >= L2 and e'' where one acceleration set is full: only "RB* -> N" fires, at 1, so D1
     # is the centroid of the whole N triangle on [lo, lo + w/2] with its peak at lo: lo + w/6.
     lo, hi = DEFAULT.d1_range
-    d1, _ = FuzzyGainTuner().evaluate(0.0, de, dde)
+    d1, _ = FuzzyGainTuner(DEFAULT).evaluate(0.0, de, dde)
     assert d1 == pytest.approx(lo + (hi - lo) / 6.0, abs=1e-15)
 
 
@@ -149,7 +152,7 @@ def test_large_rate_closes_integrator_for_any_acceleration(de, dde):
     p = DEFAULT
     lo, hi = p.d1_range
     c = max(four_set_memberships(dde, p.L1_accel, p.L2_accel))
-    d1, _ = FuzzyGainTuner().evaluate(0.0, de, dde)
+    d1, _ = FuzzyGainTuner(DEFAULT).evaluate(0.0, de, dde)
     assert d1 < 0.0
     assert d1 == pytest.approx(_clipped_n_centroid(lo, hi, c), abs=1e-12)
 
@@ -158,7 +161,7 @@ def test_large_rate_closes_integrator_for_any_acceleration(de, dde):
 def test_damping_raised_when_error_grows(sign):
     # e and e' large with the same sign: only "EP & RBP -> P" (or EN & RBN) fires, at 1.
     lo, hi = DEFAULT.d2_range
-    _, d2 = FuzzyGainTuner().evaluate(sign * 0.01, sign * 0.5, 0.0)
+    _, d2 = FuzzyGainTuner(DEFAULT).evaluate(sign * 0.01, sign * 0.5, 0.0)
     assert d2 > 0.0
     assert d2 == pytest.approx(hi - (hi - lo) / 6.0, abs=1e-15)   # 0.4 on (-0.6, 0.6)
 
@@ -166,7 +169,7 @@ def test_damping_raised_when_error_grows(sign):
 @pytest.mark.parametrize('sign', [1.0, -1.0])
 def test_damping_lowered_when_error_shrinks(sign):
     lo, hi = DEFAULT.d2_range
-    _, d2 = FuzzyGainTuner().evaluate(sign * 0.01, -sign * 0.5, 0.0)
+    _, d2 = FuzzyGainTuner(DEFAULT).evaluate(sign * 0.01, -sign * 0.5, 0.0)
     assert d2 < 0.0
     assert d2 == pytest.approx(lo + (hi - lo) / 6.0, abs=1e-15)
 
@@ -174,7 +177,7 @@ def test_damping_lowered_when_error_shrinks(sign):
 @pytest.mark.parametrize('e, de', [(0.0005, 0.02), (0.002, 0.005), (-0.0003, -0.05)])
 def test_damping_sign_follows_the_sign_agreement(e, de):
     # Same sign: P rules dominate; flip e' and N rules dominate by the same amount.
-    tuner = FuzzyGainTuner()
+    tuner = FuzzyGainTuner(DEFAULT)
     assert tuner.evaluate(e, de, 0.0)[1] > 0.0
     assert tuner.evaluate(e, -de, 0.0)[1] < 0.0
     assert tuner.evaluate(e, -de, 0.0)[1] == -tuner.evaluate(e, de, 0.0)[1]
@@ -198,13 +201,13 @@ def test_symmetries(params, e, de, dde):
 
 def test_error_at_zero_rate_gives_no_damping_change():
     # e' = 0: RN = RP = 1/2 and EN + EP = 1, so P and N fire equally for any e.
-    tuner = FuzzyGainTuner()
+    tuner = FuzzyGainTuner(DEFAULT)
     for e in (-1.0, -0.0005, 0.0, 0.0007, 2.0):
         assert tuner.evaluate(e, 0.0, 0.0)[1] == pytest.approx(0.0, abs=1e-15)
 
 
 def test_memberships_form_partitions_of_unity():
-    tuner = FuzzyGainTuner()
+    tuner = FuzzyGainTuner(DEFAULT)
     for x in (-1.0, -0.2, -0.05, -0.01, -0.003, 0.0, 0.004, 0.01, 0.07, 0.1, 5.0):
         m = tuner.evaluate_with_memberships(x * 0.01, x, x)
         for var in ('e', 'de', 'dde'):
@@ -214,7 +217,7 @@ def test_memberships_form_partitions_of_unity():
 
 def test_nan_input_is_rejected():
     with pytest.raises(ValueError, match='NaN'):
-        FuzzyGainTuner().evaluate(0.0, math.nan, 0.0)
+        FuzzyGainTuner(DEFAULT).evaluate(0.0, math.nan, 0.0)
 
 
 # --- parameters ------------------------------------------------------------------------------
@@ -254,7 +257,11 @@ def test_ranges_from_lists_are_normalised():
 
 
 def test_paper_readings():
-    assert FuzzyParams(**breakpoints_for_reading('a')) == FuzzyParams()
+    # One default everywhere: the laws', the tuner's and this function's are reading 'b'.
+    assert FuzzyParams(**breakpoints_for_reading()) == FuzzyParams() \
+        == FuzzyParams(**DEFAULT_FUZZY_READING) == LawConfig().fuzzy
+    a = breakpoints_for_reading('a')
+    assert (a['L1_rate'], a['L2_rate'], a['L1_accel'], a['L2_accel']) == (0.01, 0.1, 0.005, 0.2)
     b = breakpoints_for_reading('b')
     assert (b['L1_rate'], b['L2_rate'], b['L1_accel'], b['L2_accel']) == (0.005, 0.01, 0.1, 0.2)
     FuzzyParams(**b)

@@ -22,10 +22,11 @@ from fmtej_sim.experiment import simulate  # noqa: E402
 from fmtej_sim.graph import run_graph  # noqa: E402
 from fmtej_sim.scenario import apply_override, load_scenario, parse  # noqa: E402
 
-# (scenario, plant, controller, duration s): the paper's simulation on the ideal loop, and
-# the rig's controller through the rig's loop (sampled, delayed sensors, observer).
+# (scenario, plant, controller, duration s): the paper's simulation on the ideal loop, its
+# neural-network baseline (section 5, built by the node through the registry like any law),
+# and the rig's controller through the rig's loop (sampled, delayed sensors, observer).
 CASES = [('case2', 'table5', 'fmtej', 12.0), ('case1', 'table5', 'fmtej', 12.0),
-         ('case2', 'rig', 'fmtej_rig', 14.0)]
+         ('section5', 'table5', 'ann', 5.0), ('case2', 'rig', 'fmtej_rig', 14.0)]
 IDS = [f'{c[0]}-{c[1]}-{c[2]}' for c in CASES]
 COMPARED = ('steady_state_error_m', 'rms_error_m', 'torque_std_nm', 'overshoot_percent',
             'control_energy_n2m2s', 'torque_chatter_nm_per_s', 'law_steps')

@@ -50,6 +50,7 @@ import numpy as np
 from fmtej_controller.laws import (actuate, check_transpose_arm, ControlConfigError,
                                    ControlOutput, INTERNAL_NAMES, low_pass_coefficient,
                                    MeasurementError, measure_task, task_error)
+from fmtej_controller.parameters import described
 
 _NAN_INTERNALS = tuple(name for name in INTERNAL_NAMES
                        if name not in ('e', 'de', 'tau_hat', 'ja_eff'))
@@ -104,10 +105,12 @@ class AnnConfig:
     seed: int = 0
     input_scale: tuple = (math.pi, 2.0, 0.5)
     coriolis_form: str = 'vector'
-    torque_limit: float = 0.5
+    torque_limit: float = described(0.5, 'command saturation', unit='N m', low=1e-3,
+                                    high=10.0, parameter='torque_limit_nm')
     filter_cutoff_hz: float = 100.0
     jacobian: str = 'model'
-    ja_min: float = 0.01
+    ja_min: float = described(0.01, '|Ja~| below which the weight updates freeze', unit='m',
+                              low=0.0, high=1.0, parameter='ja_min_m')
     dt: float = 0.001
 
     def __post_init__(self):

@@ -39,11 +39,11 @@ from std_srvs.srv import SetBool, Trigger
 import numpy as np
 
 from fmtej_controller.arm import PlanarArm, task_position
-from fmtej_controller.laws import (ControlConfigError, INTERNAL_NAMES, LAW_NAMES, law_config,
-                                   MeasurementError, TaskSpaceController, VARIANT_NAMES)
+from fmtej_controller.laws import ControlConfigError, INTERNAL_NAMES, LawConfig, MeasurementError
 from fmtej_controller.node_runner import (declare_parameters, diagnostics_message, EXECUTORS,
                                           refuse_use_sim_time_changes, run_node)
 from fmtej_controller.parameters import ARM_PARAMETERS, parameter_specs
+from fmtej_controller.registry import build_controller, CONTROLLER_NAMES, controller_config
 from fmtej_controller.rig import rig_arm_fields
 from fmtej_controller.sampling import (InputGuard, ns_to_time,  # noqa: F401
                                        SampledController, SampleRefused, stamp_to_ns, step_dt)
@@ -66,21 +66,26 @@ step), the node time of the step (s), whether this tick sent a command (1: a law
 hold's zero; 0: nothing was due), the lockstep tick it answers (-1 without lockstep), then the
 law's internals (:data:`fmtej_controller.laws.INTERNAL_NAMES`)."""
 
-# Live-tunable gains and thresholds: (name, LawConfig field, default, low, high, description).
+
 def _range(low, high):
     return [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
 
 
 class ControllerNode(Node):
-    """The fuzzy MTEJ (or any law of :data:`LAW_NAMES`) as a ROS 2 node."""
+    """The fuzzy MTEJ (or any controller of :data:`fmtej_controller.registry.CONTROLLER_NAMES`)
+    as a ROS 2 node."""
 
     def __init__(self, **kwargs):
         super().__init__('fmtej_controller', **kwargs)
         ro = ParameterDescriptor(read_only=True)
         self.declare_parameter('controller', 'fmtej_rig', ParameterDescriptor(
-            read_only=True, description='control law: one of '
-            f'{", ".join(LAW_NAMES + VARIANT_NAMES)} (fmtej_rig: the fuzzy MTEJ for the rig\'s '
-            'loop, docs/control-laws.md)'))
+            read_only=True, description='controller: one of '
+            f'{", ".join(CONTROLLER_NAMES)} (fmtej_rig: the fuzzy MTEJ for the rig\'s '
+            'loop, docs/control-laws.md; ann: the section-5 neural-network baseline)'))
+        controller = self.get_parameter('controller').value
+        if controller not in CONTROLLER_NAMES:
+            raise ValueError(f'controller must be one of {CONTROLLER_NAMES}, got '
+                             f'{controller!r}')
         self.declare_parameter('control_rate_hz', 1000.0, ParameterDescriptor(
             read_only=True, description='timer rate of the control step (Hz)',
             floating_point_range=_range(10.0, 5000.0)))
@@ -104,7 +109,7 @@ class ControllerNode(Node):
             'not feed the law repeated samples, nor flood the drive with commands'))
         # Every law setting's default is its configuration's (fmtej_controller.laws): the
         # chosen law's preset, so that mtej_i100 gets its kI of 100.
-        law_defaults = law_config(self.get_parameter('controller').value)
+        law_defaults = controller_config(controller)
         self.declare_parameter('filter_cutoff_hz', law_defaults.filter_cutoff_hz,
                                ParameterDescriptor(read_only=True, description='command '
                                                    'low-pass cut-off (Hz), 0 = off'))
@@ -143,7 +148,10 @@ class ControllerNode(Node):
         for name, field in ARM_PARAMETERS:
             self.declare_parameter(name, list(rig[field]), ro)
         self._tunable = parameter_specs(law_defaults)
-        declare_parameters(self, self._tunable)
+        # A law's gains change live (TaskSpaceController.retune keeps its state); the neural
+        # network's settings are fixed while it runs.
+        self._live = isinstance(law_defaults, LawConfig)
+        declare_parameters(self, self._tunable, read_only=not self._live)
 
         gp = self.get_parameter
         self._arm = PlanarArm(**{field: tuple(gp(name).value) for name, field in ARM_PARAMETERS})
@@ -155,7 +163,7 @@ class ControllerNode(Node):
         # is) and remade at each target.
         self._trajectory = PAPER_TRAJECTORIES[name]() if name != 'setpoint' else None
         self._period = 1.0 / gp('control_rate_hz').value
-        self._controller = TaskSpaceController(self._arm, self._config_from({}))
+        self._controller = build_controller(self._arm, self._config_from({}))
         # When the law steps and on what (fresh samples, dt from their stamps, the observer of
         # fmtej_rig): the rule the offline runner uses too.
         self._sampled = SampledController(self._controller, self._period,
@@ -245,9 +253,10 @@ class ControllerNode(Node):
         fields = {field: self.get_parameter(name).value for name, field, *_ in self._tunable}
         fields.update(changes)
         fields['filter_cutoff_hz'] = self.get_parameter('filter_cutoff_hz').value
-        config = law_config(self.get_parameter('controller').value, dt=self._period, **fields)
+        config = controller_config(self.get_parameter('controller').value, dt=self._period,
+                                   **fields)
         horizon = self.get_parameter('observer_horizon_s').value
-        if config.observer is not None and horizon >= 0.0:
+        if getattr(config, 'observer', None) is not None and horizon >= 0.0:
             config = replace(config, observer=replace(config.observer, horizon_s=horizon))
         return config
 
@@ -266,7 +275,7 @@ class ControllerNode(Node):
 
     def _apply(self, params):
         self._stale_timeout = self.get_parameter('stale_timeout_s').value
-        if any(p.name in {spec.name for spec in self._tunable} for p in params):
+        if self._live and any(p.name in {spec.name for spec in self._tunable} for p in params):
             # The new gains take effect now; the integral, the memory and the filter carry on.
             self._controller.retune(self._config_from({}))
             self.get_logger().info('gains changed: ' + ', '.join(

@@ -48,6 +48,7 @@ OVERTEMPERATURE_BIT = 7
 class DriveFault(FaulhaberError):
     """The drive reports a state the node cannot run in (its status bits)."""
 
+
 MOTOR_PARAMETERS = parameter_specs(MotorModel)
 """The drive node's motor parameters: every described field of
 :class:`fmtej_controller.faulhaber.MotorModel`, whose defaults are the rig's motor."""

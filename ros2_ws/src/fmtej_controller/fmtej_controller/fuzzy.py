@@ -37,8 +37,9 @@ shapes chosen here are the simplest ones those names admit:
   towards the bound the paper gives for it (eq. 13).
 
 Rig values (paper, section 4): L = 0.001 m; "L1 and L2 ... for rate and acceleration of error are
-(0.01, 0.005) and (0.1, 0.2)", read by default as L1 = 0.01 m/s and L2 = 0.1 m/s for e',
-L1 = 0.005 m/s^2 and L2 = 0.2 m/s^2 for e'' (see :func:`breakpoints_for_reading`).
+(0.01, 0.005) and (0.1, 0.2)", read by default (reading 'b') as L1 = 0.005 m/s and
+L2 = 0.01 m/s for e', L1 = 0.1 m/s^2 and L2 = 0.2 m/s^2 for e'' (see
+:func:`breakpoints_for_reading`, which also gives reading 'a').
 """
 
 from dataclasses import dataclass, fields
@@ -102,9 +103,9 @@ class FuzzyParams:
     """
 
     L: float = 0.001
-    L1_rate: float = 0.01
-    L2_rate: float = 0.1
-    L1_accel: float = 0.005
+    L1_rate: float = 0.005    # reading 'b' (breakpoints_for_reading)
+    L2_rate: float = 0.01
+    L1_accel: float = 0.1
     L2_accel: float = 0.2
     d1_range: tuple = (-0.5, 0.5)
     d2_range: tuple = (-0.6, 0.6)
@@ -156,19 +157,21 @@ class FuzzyParams:
                 f'output_spread must be in (0, 1], got {self.output_spread!r}')
 
 
-def breakpoints_for_reading(reading='a'):
+def breakpoints_for_reading(reading='b'):
     """Rate and acceleration breakpoints for one reading of the paper's rig values.
 
     The paper (section 4) says: "L1 and L2 in Fig. 2 for rate and acceleration of error are
     (0.01, 0.005) and (0.1, 0.2), respectively", which parses two ways:
 
-    * ``'a'`` (default): L1 = (0.01, 0.005) and L2 = (0.1, 0.2) for (rate, acceleration), i.e.
+    * ``'a'``: L1 = (0.01, 0.005) and L2 = (0.1, 0.2) for (rate, acceleration), i.e.
       L1_rate = 0.01 m/s, L2_rate = 0.1 m/s, L1_accel = 0.005 m/s^2, L2_accel = 0.2 m/s^2. It
-      keeps L1 < L2 for both inputs, which is why it is the default.
-    * ``'b'``: rate (L1, L2) = (0.01, 0.005) and acceleration (L1, L2) = (0.1, 0.2). Taken
-      literally it has L1 > L2 for the rate, which is no valid set of breakpoints, so this
-      reading sorts them: L1_rate = 0.005 m/s, L2_rate = 0.01 m/s, L1_accel = 0.1 m/s^2,
-      L2_accel = 0.2 m/s^2.
+      keeps L1 < L2 for both inputs as written.
+    * ``'b'`` (default): rate (L1, L2) = (0.01, 0.005) and acceleration (L1, L2) =
+      (0.1, 0.2). Taken literally it has L1 > L2 for the rate, which is no valid set of
+      breakpoints, so this reading sorts them: L1_rate = 0.005 m/s, L2_rate = 0.01 m/s,
+      L1_accel = 0.1 m/s^2, L2_accel = 0.2 m/s^2. Both were run on every scenario; the data
+      chose 'b' (docs/control-laws.md has the table), so it is the default of this function,
+      of :class:`FuzzyParams` and of the laws.
 
     :param reading: ``'a'`` or ``'b'``.
     :returns: dict with keys L1_rate, L2_rate (m/s), L1_accel, L2_accel (m/s^2), to be passed
@@ -403,7 +406,7 @@ class FuzzyGainTuner:
     every control step. Same definition as ``fuzzy_reference.SkfuzzyReference`` (the
     scikit-fuzzy ControlSystem), which it matches to rounding error.
 
-    :param params: :class:`FuzzyParams`; the defaults are the paper's rig values (reading 'a').
+    :param params: :class:`FuzzyParams`; the defaults are the paper's rig values (reading 'b').
     """
 
     def __init__(self, params=None):

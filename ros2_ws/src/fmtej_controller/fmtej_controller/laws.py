@@ -46,9 +46,12 @@ _INTEGRATING = ('mtej_i', 'mtej_i100', 'mtej_i250', 'fmtej')
 DEFAULT_FUZZY_READING = breakpoints_for_reading('b')
 """Fuzzy breakpoints the laws use by default: reading 'b' of the paper's ambiguous L1/L2
 sentence (rate 0.005/0.01 m/s, acceleration 0.1/0.2 m/s^2). Both readings were run on every
-scenario (docs/control-laws.md has the table): 'b' gives the paper's full case-2 pattern and
-the lower tracking errors in case 1 and section 5, 'a' is slightly better only on the rig's
-case 2, so the data chose 'b' over the more literal 'a'."""
+scenario (docs/control-laws.md has the table): 'b' gives the paper's full case-2 pattern on the
+Table-5 arm (overshoot 16.2 % against 23.2 % under 'a'), the lower errors in case 1 on both
+arms and in section 5 from branch +1, and keeps |Ja~| away from 0 from branch -1, where 'a'
+reaches Ja~ = 0; 'a' has the smaller steady-state error in a few point-to-point runs (Table-5
+and rig case 2, section 5 from branch -1). The data chose 'b' over the more literal 'a', and
+:class:`fmtej_controller.fuzzy.FuzzyParams` defaults to it too."""
 
 INTERNAL_NAMES = ('e', 'de', 'dde', 'D1', 'D2', 'kI_eff', 'kD_eff', 'kt', 'tau_hat',
                   'integral', 'integral_cmd', 'ja_eff')
@@ -146,7 +149,7 @@ class LawConfig:
     jacobian: str = 'model'
     ja_min: float = described(0.01, '|Ja~| below which the accumulators freeze', unit='m',
                               low=0.0, high=1.0, parameter='ja_min_m')
-    fuzzy: FuzzyParams = field(default_factory=lambda: FuzzyParams(**DEFAULT_FUZZY_READING))
+    fuzzy: FuzzyParams = field(default_factory=FuzzyParams)
     dt: float = 0.001
     rate_discretisation: str = 'none'
     integral_form: str = 'gain_times_integral'
