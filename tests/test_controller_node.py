@@ -332,3 +332,32 @@ def test_the_neural_network_baseline_runs_in_the_node_with_fixed_settings():
     finally:
         node.destroy_node()
         rclpy.try_shutdown(context=context)
+
+
+def test_run_node_reports_a_bad_setting_as_status_2_and_a_fault_while_spinning_as_itself(
+        capsys):
+    """A ValueError while the node is made is a bad parameter (status 2, one line); one
+    raised by a callback while it runs is a fault of the node and keeps its traceback (it
+    used to be reported as a bad parameter too)."""
+    from rclpy.node import Node
+    from fmtej_controller.node_runner import run_node
+
+    class Misconfigured(Node):
+        def __init__(self):
+            super().__init__('fmtej_misconfigured')
+            raise ValueError('kp must be >= 0')
+
+    class Faulty(Node):
+        def __init__(self):
+            super().__init__('fmtej_faulty')
+            self.create_timer(0.01, self._fail)
+
+        def _fail(self):
+            raise ValueError('a fault in a callback')
+
+    with pytest.raises(SystemExit) as exit_:
+        run_node(Misconfigured, args=[])
+    assert exit_.value.code == 2
+    assert 'Misconfigured: kp must be >= 0' in capsys.readouterr().err
+    with pytest.raises(ValueError, match='a fault in a callback'):
+        run_node(Faulty, args=[])

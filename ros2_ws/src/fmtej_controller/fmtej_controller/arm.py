@@ -50,6 +50,9 @@ class PlanarArm:
     :param task: controlled end-effector coordinates, a subset of ('x', 'y') in that order.
     :param gravity: gravitational acceleration along -y of the arm's plane (m/s^2); 0 for an
         arm moving in a horizontal plane (the paper states no gravity term for its rig).
+
+    Derived: ``n`` (joints), ``passive`` (the joints not in ``active``) and ``task_rows`` (the
+    index of each task coordinate in ``('x', 'y')``, the rows of the kinematics it uses).
     """
 
     lengths: tuple
@@ -63,7 +66,7 @@ class PlanarArm:
     passive: tuple = field(init=False, repr=False)
     _K: tuple = field(init=False, repr=False, compare=False)
     _G: tuple = field(init=False, repr=False, compare=False)
-    _task_rows: tuple = field(init=False, repr=False, compare=False)
+    task_rows: tuple = field(init=False, repr=False, compare=False)
     _code_float: object = field(init=False, repr=False, compare=False)
     _code_array: object = field(init=False, repr=False, compare=False)
 
@@ -93,7 +96,7 @@ class PlanarArm:
             raise ArmConfigError(f"task must be distinct coordinates from {TASK_COORDINATES}")
         object.__setattr__(self, 'n', n)
         object.__setattr__(self, 'passive', tuple(i for i in range(n) if i not in self.active))
-        object.__setattr__(self, '_task_rows', tuple(TASK_COORDINATES.index(c) for c in self.task))
+        object.__setattr__(self, 'task_rows', tuple(TASK_COORDINATES.index(c) for c in self.task))
 
         def r(k, a):
             # Lever of link a's rotation on the centre of mass of link k.
@@ -237,7 +240,7 @@ def _generate_source(arm):
     src += ['    return H, C', '']
     # task_terms(q): task position, task Jacobian and effective Jacobian (eq. 5) in one pass.
     src += ['def task_terms(q):'] + unpack_q + sym.angles + sym.trig + sym.pair_cos
-    rows = arm._task_rows
+    rows = arm.task_rows
     for r, row in enumerate(rows):
         src += [f'    J{r}_{i} = {sym.jac[row][i]}' for i in range(n)]
     act, pas = arm.active, arm.passive
@@ -366,7 +369,7 @@ def _compiled(arm, sample):
 
 # --- public numpy API: joint axis last, any leading batch axes -------------------------------
 
-def _rows(v):
+def joint_rows(v):
     """Split an array (..., n) into a list of per-joint floats or (...)-arrays."""
     v = np.asarray(v, dtype=float)
     if v.ndim == 1:
@@ -374,10 +377,10 @@ def _rows(v):
     return [v[..., i] for i in range(v.shape[-1])]
 
 
-def _stack(nested):
-    """Inverse of _rows for nested lists: lists of rows -> array (..., r, c)."""
+def stack_rows(nested):
+    """Inverse of joint_rows for nested lists: lists of rows -> array (..., r, c)."""
     arr = np.asarray(np.broadcast_arrays(*[np.asarray(x, dtype=float)
-                                            for row in nested for x in row]))
+                                           for row in nested for x in row]))
     r, c = len(nested), len(nested[0])
     arr = arr.reshape((r, c) + arr.shape[1:])
     return np.moveaxis(np.moveaxis(arr, 0, -1), 0, -1)
@@ -434,34 +437,34 @@ def solve_lists(arm, A, b):
 
 def forward_kinematics(arm, q):
     """End-effector position (..., 2) = [x, y] in metres for joint angles q (..., n)."""
-    x, y, _, _ = kinematics_lists(arm, _rows(q))
+    x, y, _, _ = kinematics_lists(arm, joint_rows(q))
     return _stack_vector([x, y])
 
 
 def task_position(arm, q):
     """Task coordinates x (..., m) of the end-effector, eq. (3)."""
     p = forward_kinematics(arm, q)
-    return p[..., list(arm._task_rows)]
+    return p[..., list(arm.task_rows)]
 
 
 def task_jacobian(arm, q):
     """Task Jacobian J (..., m, n) with x' = J(q) q', eq. (3)-(4)."""
-    _, _, jx, jy = kinematics_lists(arm, _rows(q))
+    _, _, jx, jy = kinematics_lists(arm, joint_rows(q))
     rows = (jx, jy)
-    return _stack([rows[i] for i in arm._task_rows])
+    return stack_rows([rows[i] for i in arm.task_rows])
 
 
 def mass_matrix(arm, q):
     """Mass matrix H(q) (..., n, n), symmetric positive definite, eq. (1)."""
-    qr = _rows(q)
+    qr = joint_rows(q)
     H, _ = dynamics_lists(arm, qr, [0.0 * v for v in qr])
     n = arm.n
-    return _stack([H[i * n:(i + 1) * n] for i in range(n)])
+    return stack_rows([H[i * n:(i + 1) * n] for i in range(n)])
 
 
 def bias_vector(arm, q, qd):
     """Coriolis/centrifugal/gravity vector C(q, q') (..., n) in N m, eq. (1)."""
-    _, C = dynamics_lists(arm, _rows(q), _rows(qd))
+    _, C = dynamics_lists(arm, joint_rows(q), joint_rows(qd))
     return _stack_vector(C)
 
 
@@ -480,6 +483,6 @@ def potential_energy(arm, q):
 
 def joint_accelerations(arm, q, qd, tau):
     """Forward dynamics q'' = H^-1 (tau - C) (..., n) for joint torques tau (..., n)."""
-    qr, qdr, tr = _rows(q), _rows(qd), _rows(tau)
+    qr, qdr, tr = joint_rows(q), joint_rows(qd), joint_rows(tau)
     H, C = dynamics_lists(arm, qr, qdr)
     return _stack_vector(solve_lists(arm, H, [t - c for t, c in zip(tr, C)]))

@@ -13,8 +13,8 @@ import math
 
 import numpy as np
 
-from fmtej_controller.arm import (_rows, _stack, dynamics_lists, kinematics_lists,
-                                  solve_lists)
+from fmtej_controller.arm import (dynamics_lists, joint_rows, kinematics_lists,
+                                  solve_lists, stack_rows)
 
 
 class EffectiveJacobianError(ValueError):
@@ -61,7 +61,7 @@ def effective_jacobian_mass_free_lists(arm, q):
     cos = math.cos if isinstance(q[0], float) else np.cos
     ln = arm.lengths[-1]
     out = []
-    for r in arm._task_rows:
+    for r in arm.task_rows:
         row = rows[r]
         out_row = []
         for j in arm.active:
@@ -75,24 +75,24 @@ def effective_jacobian_mass_free_lists(arm, q):
 
 def effective_jacobian(arm, q):
     """Model-based effective Jacobian Ja~ (..., m, a), eq. (5)."""
-    qr = _rows(q)
+    qr = joint_rows(q)
     H, _ = dynamics_lists(arm, qr, [0.0 * v for v in qr])
     _, _, jx, jy = kinematics_lists(arm, qr)
-    J = [(jx, jy)[i] for i in arm._task_rows]
-    return _stack(effective_terms_lists(arm, H, J)[0])
+    J = [(jx, jy)[i] for i in arm.task_rows]
+    return stack_rows(effective_terms_lists(arm, H, J)[0])
 
 
 def effective_inertia(arm, q):
     """Effective inertia Haa~ (..., a, a) of the active joints, eq. (5)."""
-    qr = _rows(q)
+    qr = joint_rows(q)
     H, _ = dynamics_lists(arm, qr, [0.0 * v for v in qr])
     _, _, jx, jy = kinematics_lists(arm, qr)
-    return _stack(effective_terms_lists(arm, H, [jx])[1])
+    return stack_rows(effective_terms_lists(arm, H, [jx])[1])
 
 
 def effective_jacobian_mass_free(arm, q):
     """Mass-free effective Jacobian Ja~ (..., m, a) for a uniform passive last link."""
-    return _stack(effective_jacobian_mass_free_lists(arm, _rows(q)))
+    return stack_rows(effective_jacobian_mass_free_lists(arm, joint_rows(q)))
 
 
 def task_space_inertia_lists(ja, haa):

@@ -112,19 +112,25 @@ def refuse_use_sim_time_changes(node):
 def run_node(node_class, args=None):
     """Create ``node_class()``, spin it until Ctrl-C or shutdown, then destroy and shut down.
 
-    A ``ValueError`` from the node's configuration (a bad parameter) ends the process with
-    status 2 and its message, not a traceback.
+    A ``ValueError`` from the node's construction (a bad parameter) ends the process with
+    status 2 and its message, not a traceback. An error while it spins is a fault of the
+    running node, not of its configuration: it propagates with its traceback (exit status 1).
     """
     rclpy.init(args=args)
     node = None
     try:
-        node = node_class()
-        if not node.has_parameter('executor'):
-            node.declare_parameter('executor', 'auto', ParameterDescriptor(
-                read_only=True, description='what spins the node: ' + ', '.join(EXECUTORS)))
-        refuse_use_sim_time_changes(node)
-        executor = make_executor(node.get_parameter('executor').value,
-                                 node.get_parameter('use_sim_time').value)
+        try:
+            node = node_class()
+            if not node.has_parameter('executor'):
+                node.declare_parameter('executor', 'auto', ParameterDescriptor(
+                    read_only=True,
+                    description='what spins the node: ' + ', '.join(EXECUTORS)))
+            refuse_use_sim_time_changes(node)
+            executor = make_executor(node.get_parameter('executor').value,
+                                     node.get_parameter('use_sim_time').value)
+        except ValueError as exc:
+            print(f'{node_class.__name__}: {exc}', file=sys.stderr)
+            raise SystemExit(2)
         executor.add_node(node)
         # EventsExecutor.spin() ran the controller's 1 ms timer twice in 2 s here (rclpy
         # Jazzy, measured); its spin_once() in a loop runs it at the rate. Same loop for all.
@@ -132,9 +138,6 @@ def run_node(node_class, args=None):
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except ValueError as exc:
-        print(f'{node_class.__name__}: {exc}', file=sys.stderr)
-        raise SystemExit(2)
     finally:
         if node is not None:
             node.destroy_node()

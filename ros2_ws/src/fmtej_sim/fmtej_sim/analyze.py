@@ -284,7 +284,7 @@ def truth_series(topics, state, info, arm, trajectory):
     t = np.array([s for s, _ in truth]) * 1e-9
     q = np.array([list(m.position) for _, m in truth])
     qd = np.array([list(m.velocity) for _, m in truth])
-    row = arm._task_rows[0]
+    row = arm.task_rows[0]
     y = np.array([kinematics_lists(arm, list(qi))[row] for qi in q])
     y_des = np.array([trajectory.sample(float(ti))[0][0] for ti in t])
     cols = {'t': t}

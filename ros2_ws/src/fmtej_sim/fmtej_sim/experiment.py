@@ -120,7 +120,7 @@ def run_closed_loop(params, controller, trajectory, q0, qd0, dt, duration, seed=
         cols[f'qd{i + 1}'] = state[:, n + i]
     # The task coordinate from the true state (what a perfect external sensor would see),
     # and the true error against the reference of the same instant.
-    true_task = np.asarray([[kinematics_lists(arm, s[:n])[r] for r in arm._task_rows]
+    true_task = np.asarray([[kinematics_lists(arm, s[:n])[r] for r in arm.task_rows]
                             for s in log_state])
     xd = np.asarray(log_ref)
     sfx = _suffixes(arm.task, m)
