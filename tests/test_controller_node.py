@@ -143,7 +143,8 @@ def test_setpoint_topic_moves_the_arm_to_each_target(graph):
     target.point.y = 5.0
     pub.publish(target)
     graph['executor'].spin_once(timeout_sec=0.1)
-    assert graph['node']._trajectory.sample(1e3)[0][0] == pytest.approx(0.15)
+    node = graph['node']
+    assert node._sup.reference.at(node._now() + 1e3)[0][0] == pytest.approx(0.15)
 
 
 def test_stale_measurement_makes_the_node_command_zero(graph):
@@ -151,12 +152,12 @@ def test_stale_measurement_makes_the_node_command_zero(graph):
     for _ in range(50):                   # a hold's zero may come before the sample is in
         if next_command(graph) != [0.0]:
             break
-    assert graph['node']._status == 'running'
+    assert graph['node']._sup.status == 'running'
     time.sleep(0.7)                       # beyond stale_timeout_s = 0.5
     # The law's command may still be in flight; the next one is the zero of the stale sample.
     commands = [next_command(graph) for _ in range(2)]
     assert commands[-1] == [0.0], commands
-    assert 'stale' in graph['node']._status
+    assert 'stale' in graph['node']._sup.status
 
 
 def test_a_step_on_a_fresh_sample_integrates_over_the_time_between_the_samples():
@@ -215,12 +216,12 @@ def test_a_jumped_or_backward_stamp_is_refused_with_zero_torque_and_recovered_fr
         assert step_on(graph, q, qd, t0 + 0.005 * k) != [0.0]
     integral = node._controller._integral[0]
     assert step_on(graph, q, qd, t0 + 0.02 + bad) == [0.0]    # the bad one
-    assert word in node._status and 'zero torque' in node._status
+    assert word in node._sup.status and 'zero torque' in node._sup.status
     assert node._controller._integral[0] == integral  # nothing integrated over it
     spin_for(graph, 0.6)                              # the 0.5 s diagnostics period
     assert any('refused a sample' in m for m in graph['diagnostics'])
     command = step_on(graph, q, qd, t0 + 0.025)      # the next good sample
-    assert command != [0.0] and node._status == 'running'
+    assert command != [0.0] and node._sup.status == 'running'
     # It integrated over 5 ms (the nominal period of a first step), not over the jump: at most
     # kI |e| dt with |e| <= 0.2 m.
     step = node._controller._integral[0] - integral
@@ -236,11 +237,11 @@ def test_a_sensor_clock_that_really_jumped_is_followed_after_one_refusal(graph, 
     q, qd = [-0.68, 1.57], [0.0, 0.0]
     for k in range(5):
         assert step_on(graph, q, qd, 100.0 + 0.005 * k) != [0.0]
-    assert step_on(graph, q, qd, 100.02 + jump) == [0.0] and 'refused' in node._status
+    assert step_on(graph, q, qd, 100.02 + jump) == [0.0] and 'refused' in node._sup.status
     integral = node._controller._integral[0]
     for k in range(1, 4):
         command = step_on(graph, q, qd, 100.02 + jump + 0.005 * k)
-        assert command != [0.0] and node._status == 'running', node._status
+        assert command != [0.0] and node._sup.status == 'running', node._sup.status
     # Three steps of 5 ms each, nothing over the jump.
     step = node._controller._integral[0] - integral
     assert abs(step) <= 3 * 0.005 * abs(node._controller.config.ki) * 0.2 + 1e-9
@@ -252,10 +253,11 @@ def test_samples_whose_stamp_never_advances_are_refused(graph):
         publish_stamped(graph, q, qd, 0.0)            # all-zero stamps
         spin_for(graph, 0.02)
     deadline = time.monotonic() + 2.0
-    while 'stamp has not advanced' not in graph['node']._status and time.monotonic() < deadline:
+    while ('stamp has not advanced' not in graph['node']._sup.status
+           and time.monotonic() < deadline):
         publish_stamped(graph, q, qd, 0.0)
         spin_for(graph, 0.02)
-    assert 'stamp has not advanced' in graph['node']._status
+    assert 'stamp has not advanced' in graph['node']._sup.status
     deadline = time.monotonic() + 1.0                 # the refusal's zero, on its way
     while graph['commands'][-1] != [0.0] and time.monotonic() < deadline:
         graph['executor'].spin_once(timeout_sec=0.01)
@@ -361,3 +363,23 @@ def test_run_node_reports_a_bad_setting_as_status_2_and_a_fault_while_spinning_a
     assert 'Misconfigured: kp must be >= 0' in capsys.readouterr().err
     with pytest.raises(ValueError, match='a fault in a callback'):
         run_node(Faulty, args=[])
+
+
+@pytest.mark.parametrize('graph', [[Parameter('joint_names', value=['j_active', 'j_free'])]],
+                         indirect=True)
+def test_joint_names_are_a_parameter(graph):
+    """A rig whose drivers name the joints otherwise: the node reads the names it is given
+    (and holds, naming the joint, while only the default names come)."""
+    publish_state(graph, [-0.68, 1.57], [0.0, 0.0])        # 'shoulder' and 'elbow'
+    spin_for(graph, 0.1)
+    assert 'no j_active measurement' in graph['node']._sup.status
+    stamp = graph['peer'].get_clock().now().to_msg()
+    for pub, name, q in ((graph['shoulder'], 'j_active', -0.68),
+                         (graph['elbow'], 'j_free', 1.57)):
+        msg = JointState(name=[name], position=[q], velocity=[0.0])
+        msg.header.stamp = stamp
+        pub.publish(msg)
+    for _ in range(50):
+        if next_command(graph) != [0.0]:
+            break
+    assert graph['node']._sup.status == 'running'

@@ -1,8 +1,10 @@
 """Controller node: the paper's control laws on the rig's loop (issues #4, #12, #13).
 
-A thin adapter over :mod:`fmtej_controller.sampling` (when the law steps and on what) and
-:mod:`fmtej_controller.laws`: parameters in, stamped joint samples in, one law step per fresh
-shoulder sample, the effort command and the step's state out. It steps on its timer
+A thin adapter over :mod:`fmtej_controller.supervisor` (the reference, the hold, refusal and
+watchdog rules), :mod:`fmtej_controller.sampling` (when the law steps and on what) and the
+controller of :mod:`fmtej_controller.registry` (any law, or the neural-network baseline):
+parameters in, stamped joint samples in, one law step per fresh shoulder sample, the effort
+command and the step's state out. It steps on its timer
 (``trigger: timer``), in the shoulder sample's callback (``trigger: sample``), or on the
 simulated plant's ticks (``lockstep``). It commands zero torque, and says why on
 ``/diagnostics``, whenever it is disabled, a measurement is missing, stale or not finite, or a
@@ -21,7 +23,6 @@ shoulder sample the step answers), with ``legacy_topics`` also ``fmtej/reference
 Services: ``~/enable`` (std_srvs/SetBool), ``~/reset_integrator`` (std_srvs/Trigger).
 """
 
-from collections import deque
 from dataclasses import replace
 import math
 import time
@@ -36,28 +37,22 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, Int64MultiArray, MultiArrayDimension
 from std_srvs.srv import SetBool, Trigger
 
-import numpy as np
-
-from fmtej_controller.arm import PlanarArm, task_position
-from fmtej_controller.laws import ControlConfigError, INTERNAL_NAMES, LawConfig, MeasurementError
+from fmtej_controller.arm import PlanarArm
+from fmtej_controller.laws import ControlConfigError, INTERNAL_NAMES, LawConfig
 from fmtej_controller.node_runner import (declare_parameters, diagnostics_message, EXECUTORS,
                                           refuse_use_sim_time_changes, run_node)
 from fmtej_controller.parameters import ARM_PARAMETERS, parameter_specs
 from fmtej_controller.registry import build_controller, CONTROLLER_NAMES, controller_config
 from fmtej_controller.rig import rig_arm_fields
 from fmtej_controller.sampling import (InputGuard, ns_to_time,  # noqa: F401
-                                       SampledController, SampleRefused, stamp_to_ns, step_dt)
-from fmtej_controller.trajectories import (Constant, ExponentialStep, PAPER_TRAJECTORIES,
-                                           TaskTrajectory)
-
-# While holding (no usable measurement), the zero command is repeated this often (s, steady
-# clock), not at every tick: a timer at 1-2 kHz publishing zeros flooded the plant node it was
-# waiting for (measured: the direct HIL loop stalled at 2 kHz). Well below the drive node's
-# command_timeout_s (0.1 s), so the drive sees the controller's zeros, not its own timeout.
-HOLD_REPEAT_S = 0.02
+                                       SampledController, stamp_to_ns, step_dt)
+from fmtej_controller.supervisor import (HOLD_REPEAT_S,  # noqa: F401
+                                         ReferenceSource, Supervisor, TimingStats)
+from fmtej_controller.trajectories import PAPER_TRAJECTORIES
 
 JOINT_NAMES = ('shoulder', 'elbow')
-"""The rig's joints, in the order of the arm model (joint 0 active, joint 1 passive)."""
+"""The rig's joints, in the order of the arm model (joint 0 active, joint 1 passive): the
+default of the ``joint_names`` parameter."""
 
 STATE_NAMES = ('tau_cmd', 'y_des', 'y', 'step_time', 'commanded', 'tick') + INTERNAL_NAMES
 """The entries of fmtej/state (sensor_msgs/JointState, ``name`` and ``position``): the
@@ -168,9 +163,9 @@ class ControllerNode(Node):
         # fmtej_rig): the rule the offline runner uses too.
         self._sampled = SampledController(self._controller, self._period,
                                           fresh_only=bool(gp('fresh_samples_only').value))
-        self.add_on_set_parameters_callback(self._validate)
-        self.add_post_set_parameters_callback(self._apply)
-        refuse_use_sim_time_changes(self)
+        self.declare_parameter('joint_names', list(JOINT_NAMES), ParameterDescriptor(
+            read_only=True, description='the names of the arm model\'s joints in the joint '
+            'messages, in model order (the active shoulder, then the passive elbow)'))
 
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self._lockstep = bool(gp('lockstep').value)
@@ -220,17 +215,19 @@ class ControllerNode(Node):
             self.create_subscription(PointStamped, 'fmtej/setpoint', self._on_setpoint, reliable)
         self.create_service(SetBool, '~/enable', self._on_enable)
         self.create_service(Trigger, '~/reset_integrator', self._on_reset)
-        self._joints = {}            # name -> (position, velocity, receive time s, stamp s, ns)
         self._sim_clock = bool(gp('use_sim_time').value)
-        # Read per step: kept here, refreshed when they change (get_parameter costs µs).
-        self._stale_timeout = gp('stale_timeout_s').value
-        self._enabled = True
-        self._start = None
-        self._last_tau = None        # the last command computed
-        self._last_step_time = None  # node time of the last law step (s)
-        self._held_at = None         # steady time of the last zero command while holding (s)
-        self._pending = None         # a setpoint that came before the first measurement
-        self._status = 'starting'
+        # The reference and every rule around the law's step: pure, tested without ROS.
+        reference = ReferenceSource(self._trajectory, self._arm,
+                                    reference_at_zero=bool(gp('reference_at_zero').value))
+        self._sup = Supervisor(self._sampled, reference, tuple(gp('joint_names').value),
+                               clock=self._now, steady=time.monotonic,
+                               stale_timeout=gp('stale_timeout_s').value,
+                               lockstep=self._lockstep)
+        self._sup.setpoint_rate = gp('setpoint_rate').value
+        # Live parameter changes from here on (every parameter is declared by now).
+        self.add_on_set_parameters_callback(self._validate)
+        self.add_post_set_parameters_callback(self._apply)
+        refuse_use_sim_time_changes(self)
         self._steps = 0
         self._timing = TimingStats()
         # The control step: on the timer, in the shoulder callback, or on the plant's ticks in
@@ -244,7 +241,6 @@ class ControllerNode(Node):
         self._diag_timer = self.create_timer(0.5, self._publish_diagnostics)
         # On the steady clock: it runs when the node clock (sim time) has stopped.
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._last_input = self._last_tick = time.monotonic()   # the steady clock's base
         self._watchdog = self.create_timer(0.05, self._check_watchdog, clock=steady)
 
     # --- parameters ------------------------------------------------------------------------
@@ -274,7 +270,8 @@ class ControllerNode(Node):
         return SetParametersResult(successful=True)
 
     def _apply(self, params):
-        self._stale_timeout = self.get_parameter('stale_timeout_s').value
+        self._sup.stale_timeout = self.get_parameter('stale_timeout_s').value
+        self._sup.setpoint_rate = self.get_parameter('setpoint_rate').value
         if self._live and any(p.name in {spec.name for spec in self._tunable} for p in params):
             # The new gains take effect now; the integral, the memory and the filter carry on.
             self._controller.retune(self._config_from({}))
@@ -292,21 +289,7 @@ class ControllerNode(Node):
         return ns_to_time(time.time_ns())
 
     def _store(self, msg):
-        now = self._now()
-        self._last_input = time.monotonic()
-        stamp_ns = stamp_to_ns(msg.header.stamp)
-        stamp = ns_to_time(stamp_ns)
-        joints, q, qd = [], [], []
-        for i, name in enumerate(msg.name):
-            pos = msg.position[i] if i < len(msg.position) else math.nan
-            vel = msg.velocity[i] if i < len(msg.velocity) else math.nan
-            self._joints[name] = (pos, vel, now, stamp, stamp_ns)
-            if name in JOINT_NAMES:
-                joints.append(JOINT_NAMES.index(name))
-                q.append(pos)
-                qd.append(vel)
-        if joints:
-            self._sampled.observe(joints, q, qd, stamp)
+        self._sup.store(msg.name, msg.position, msg.velocity, stamp_to_ns(msg.header.stamp))
         if self._tick is not None:
             self._answer_tick()
 
@@ -331,8 +314,7 @@ class ControllerNode(Node):
                 return
             self._state_readers = 0
         number, tick, shoulder, elbow = self._tick
-        have = {name: value[4] for name, value in self._joints.items()}
-        if have.get('shoulder', -1) < shoulder or have.get('elbow', -1) < elbow:
+        if self._sup.stamp_ns(0) < shoulder or self._sup.stamp_ns(1) < elbow:
             return                   # a sample still in flight: its callback answers
         self._tick = None
         self._control(ns_to_time(tick), answer=(number, shoulder))
@@ -352,28 +334,20 @@ class ControllerNode(Node):
 
     def _on_setpoint(self, msg):
         """A new target y (m): the reference moves there from where it is now."""
-        target, reach = msg.point.y, sum(self._arm.lengths)
-        if not math.isfinite(target) or abs(target) >= reach:
-            self.get_logger().warn(f'ignoring setpoint y = {target} m: it must be finite and '
-                                   f'within the reach of {reach:g} m')
+        try:
+            line = self._sup.reference.set_target(msg.point.y, self._now(),
+                                                  self.get_parameter('setpoint_rate').value)
+        except ValueError as exc:
+            self.get_logger().warn(str(exc))
             return
-        now = self._now()
-        here = (self._trajectory.sample(now - self._start)[0][0]
-                if self._trajectory is not None and self._start is not None else None)
-        if here is None:
-            self._pending = target            # applied at the first measurement
-            return
-        self._trajectory = self._move(here, target)
-        self._start = now
-        self.get_logger().info(f'setpoint y = {target:g} m (from {here:.4f} m)')
+        if line is not None:
+            self.get_logger().info(line)
 
     def _on_enable(self, request, response):
-        self._enabled = bool(request.data)
-        if self._enabled:
-            self._sampled.reset()
-            self._start = None
+        self._sup.enable(request.data)
         response.success = True
-        response.message = 'enabled' if self._enabled else 'disabled: commanding zero torque'
+        response.message = ('enabled' if self._sup.enabled
+                            else 'disabled: commanding zero torque')
         return response
 
     def _on_reset(self, request, response):
@@ -385,64 +359,11 @@ class ControllerNode(Node):
 
     # --- the control step ------------------------------------------------------------------
 
-    def _measurement(self, now):
-        """(q, qd) or a reason why there is none."""
-        timeout = self._stale_timeout
-        q, qd = [], []
-        for name in ('shoulder', 'elbow'):
-            if name not in self._joints:
-                return None, f'no {name} measurement received yet'
-            pos, vel, received = self._joints[name][:3]
-            if now - received > timeout:
-                return None, f'{name} measurement is stale ({now - received:.3f} s old)'
-            q.append(pos)
-            qd.append(vel)
-        return (q, qd), ''
-
     def _publish_command(self, tau):
         msg = self._cmd_msg
         msg.data = [float(t) for t in tau]
         self._cmd_pub.publish(msg)
         self._sent = float(tau[0])
-
-    def _hold_here(self, q, now):
-        """Setpoint mode, first measurement: the reference holds the measured end-effector y,
-        then moves to a setpoint that came before it."""
-        y = float(task_position(self._arm, q)[0])
-        self._trajectory = (TaskTrajectory((Constant(y),)) if self._pending is None
-                            else self._move(y, self._pending))
-        self._pending = None
-
-    def _move(self, initial, target):
-        """The reference from ``initial`` to ``target`` (m) as eq. (29), at setpoint_rate."""
-        return TaskTrajectory((ExponentialStep(
-            final=target, rate=self.get_parameter('setpoint_rate').value, initial=initial),))
-
-    def _hold(self, reason):
-        """Command zero torque and say why; the next active step starts a fresh dt."""
-        self._status = reason + ': commanding zero torque'
-        self._last_tau = None
-        self._sampled.restart()
-        now = time.monotonic()
-        # In lockstep every tick is answered with its command, so the zero goes with it
-        # (the repetition interval would make the answer depend on the wall clock).
-        if self._lockstep or self._held_at is None or now - self._held_at >= HOLD_REPEAT_S:
-            self._held_at = now
-            self._publish_command([0.0])
-            self._sampled.commanded([0.0], self._now())
-
-    def _refuse(self, reason):
-        """A refused sample: zero torque now and a WARN diagnostic naming the reason."""
-        self._status = f'refused a sample: {reason}: commanding zero torque'
-        self._last_tau = None
-        self._held_at = time.monotonic()
-        self._publish_command([0.0])
-        self._sampled.commanded([0.0], self._now())
-        self.get_logger().warn(self._status, throttle_duration_sec=1.0)
-
-    def _reference_at(self, t):
-        """(x_d, x_d', x_d'') at node time ``t`` (s)."""
-        return self._trajectory.sample(t - self._start)
 
     def _step(self):
         """The control timer (not in lockstep): the trigger, or with ``trigger: sample`` the
@@ -451,70 +372,43 @@ class ControllerNode(Node):
 
     def _control(self, now, answer=None, supervising=False):
         """One control tick at node time ``now`` (s): a law step on a fresh sample, a hold, or
-        nothing. ``answer``: in lockstep, (tick number, the newest shoulder stamp in ns) of the
-        tick the plant waits on; it is answered on fmtej/state whatever the tick did.
-        ``supervising``: a supervisor's tick, not counted in the timing figures."""
+        nothing (:meth:`fmtej_controller.supervisor.Supervisor.tick`). ``answer``: in
+        lockstep, (tick number, the newest shoulder stamp in ns) of the tick the plant waits
+        on; it is answered on fmtej/state whatever the tick did. ``supervising``: a
+        supervisor's tick, not counted in the timing figures."""
         self._steps += 1
         if not supervising:
             self._timing.tick(now)
-        self._last_tick = time.monotonic()
         self._sent = None
-        out = self._law_step(now)
+        result = self._sup.tick(now)
+        self._send(result)
+        out = result.out
         number = -1 if answer is None else answer[0]
         if out is not None:
-            stamp_ns = self._joints['shoulder'][4]
+            stamp_ns = self._sup.sample_of(0)[4]
             self._publish_state(stamp_ns, out.tau[0], out.x_des[0], out.x[0], now, True,
                                 number, out.internals)
         elif answer is not None:
-            tau = self._sent if self._sent is not None else (
-                0.0 if self._last_tau is None else self._last_tau[0])
+            last = self._sup.last_tau
+            tau = self._sent if self._sent is not None else (0.0 if last is None else last[0])
             self._publish_state(answer[1], tau, math.nan, math.nan, now,
                                 self._sent is not None, number, None)
 
-    def _law_step(self, now):
-        """The law's step at ``now`` if it is due: its output, or None (a hold, a refusal, or
-        no fresh sample)."""
-        if not self._enabled:
-            self._hold('disabled')
-            return None
-        measured, reason = self._measurement(now)
-        if measured is None:
-            self._hold(reason)
-            return None
-        if self._start is None:
-            reference_at_zero = self.get_parameter('reference_at_zero').value
-            self._start = 0.0 if reference_at_zero else now
-            if self.get_parameter('trajectory').value == 'setpoint':
-                self._hold_here(measured[0], now)
-        if not self._sampled.due():
-            # No new sample: the plant or drive holds the last command, for as long as the
-            # samples are late by the stale timeout; samples that keep coming with a stamp
-            # that does not advance (all zero, or frozen) are refused after that long.
-            timeout = self._stale_timeout
-            if self._last_step_time is not None and now - self._last_step_time > timeout:
-                self._last_step_time = now
-                self._refuse(f'shoulder samples arrive but their stamp has not advanced for '
-                             f'{timeout:g} s')
-            return None
-        try:
-            out = self._sampled.step(now, self._reference_at, max_dt=self._stale_timeout)
-        except SampleRefused as exc:
-            # Zero torque and say why; the next sample is a first step (the nominal period),
-            # so nothing is integrated over the bad stamp.
-            self._refuse(str(exc))
-            return None
-        except MeasurementError as exc:
-            self._hold(str(exc))
-            return None
-        self._status = out.status or 'running'
-        self._last_tau = out.tau
-        self._last_step_time = now
-        self._held_at = None
+    def _send(self, result):
+        """The command of a tick's result: the law's, or a hold's or a refusal's zero."""
+        if result.zero:
+            self._publish_command([0.0])
+            if result.refused:
+                self.get_logger().warn(self._sup.status, throttle_duration_sec=1.0)
+            return
+        out = result.out
+        if out is None:
+            return
         self._publish_command(out.tau)
         # Measured to the command's publication, the law's step and the publication included
         # (until issue #13's last session it was taken at the tick's start, without them).
         sent = self._now()
-        shoulder, elbow = self._joints['shoulder'], self._joints['elbow']
+        shoulder, elbow = self._sup.sample_of(0), self._sup.sample_of(1)
         self._timing.latency(sent - shoulder[3], sent - elbow[3], shoulder[2] - shoulder[3])
         if self._legacy:
             stamp = self.get_clock().now().to_msg()
@@ -528,7 +422,6 @@ class ControllerNode(Node):
             debug.layout.dim = [MultiArrayDimension(label=k, size=1, stride=1)
                                 for k in INTERNAL_NAMES]
             self._debug_pub.publish(debug)
-        return out
 
     def _publish_state(self, stamp_ns, tau, y_des, y, now, commanded, tick, internals):
         """fmtej/state: the step's command, reference, end-effector and internals, stamped with
@@ -554,27 +447,18 @@ class ControllerNode(Node):
 
     def _check_watchdog(self):
         """Zero torque, and say why, when no measurement came for watchdog_timeout_s of wall
-        time: the control step cannot notice that itself if the node clock stopped with the
-        data (a plant that died in sim time). In lockstep it also retries a tick held back by
-        ``wait_for_state_subscribers``."""
+        time (:meth:`fmtej_controller.supervisor.Supervisor.watchdog`). In lockstep it also
+        retries a tick held back by ``wait_for_state_subscribers``."""
         if self._tick is not None:
             self._answer_tick()
-        now = time.monotonic()
-        quiet, idle = now - self._last_input, now - self._last_tick
-        timeout = self.get_parameter('watchdog_timeout_s').value
-        if quiet > timeout and idle > timeout:   # while steps run, they judge staleness
-            if self._lockstep:
-                # The simulated plant waits for its answer and applies nothing else: say so,
-                # and leave the law's state alone (a wall-clock hold would make the run
-                # depend on how busy the machine is).
-                self._status = (f'no tick for {quiet:.2f} s of wall time (lockstep: the '
-                                'plant is waiting or gone)')
-            else:
-                self._hold(f'no measurement for {quiet:.2f} s of wall time')
+        result = self._sup.watchdog(self.get_parameter('watchdog_timeout_s').value)
+        if result is not None:
+            self._send(result)
             self._publish_diagnostics()
 
     def _publish_diagnostics(self):
-        message, ok = self._status, self._status in ('running',)
+        message = self._sup.status
+        ok = message == 'running'
         values = {'controller': self.get_parameter('controller').value, 'steps': self._steps,
                   **self._timing.summary(1.0 / self._period)}
         for topic, guard in self._inputs.items():
@@ -592,50 +476,6 @@ class ControllerNode(Node):
         self._diag_pub.publish(diagnostics_message(
             self, 'fmtej_controller', message, values,
             DiagnosticStatus.OK if ok else DiagnosticStatus.WARN))
-
-
-class TimingStats:
-    """The control timer's achieved rate, period jitter and state-to-command latency.
-
-    Times are on the node's clock (sim time when ``use_sim_time``), over the last ``window``
-    steps. Latency is the command's publication time minus the header stamp of the newest
-    shoulder and elbow measurements it used (what the sensor saw to what the motor is told);
-    the shoulder's arrival is the part of it before this node had the sample (its stamp to
-    the start of its callback: the publisher's publish, transport and this executor's wake).
-    """
-
-    def __init__(self, window=2000):
-        self._ticks = deque(maxlen=window + 1)
-        self._shoulder = deque(maxlen=window)
-        self._elbow = deque(maxlen=window)
-        self._arrival = deque(maxlen=window)
-
-    def tick(self, now):
-        self._ticks.append(now)
-
-    def latency(self, shoulder, elbow, arrival):
-        """One command's latencies (s): from the shoulder and elbow stamps it used, and the
-        shoulder sample's arrival."""
-        self._shoulder.append(shoulder)
-        self._elbow.append(elbow)
-        self._arrival.append(arrival)
-
-    def summary(self, nominal_hz):
-        """{key: value} for /diagnostics: rate (Hz), period std/p99/max and latencies (ms)."""
-        out = {'nominal_rate_hz': nominal_hz}
-        if len(self._ticks) > 2:
-            periods = np.diff(np.asarray(self._ticks))
-            out.update(rate_hz=len(periods) / max(self._ticks[-1] - self._ticks[0], 1e-12),
-                       period_std_ms=1e3 * periods.std(),
-                       period_p99_ms=1e3 * np.percentile(periods, 99),
-                       period_max_ms=1e3 * periods.max())
-        for name, samples in (('shoulder', self._shoulder), ('elbow', self._elbow),
-                              ('shoulder_arrival', self._arrival)):
-            if samples:
-                p50, p99 = np.percentile(np.asarray(samples), [50, 99])
-                out[f'{name}_latency_p50_ms'] = 1e3 * p50
-                out[f'{name}_latency_p99_ms'] = 1e3 * p99
-        return out
 
 
 def main(args=None):

@@ -1,0 +1,318 @@
+"""What the controller node decides at each tick, without ROS (pure).
+
+:class:`Supervisor` holds the newest joint samples, the reference (:class:`ReferenceSource`)
+and the rules around the law's step (:class:`fmtej_controller.sampling.SampledController`):
+
+- **hold**: zero torque, and the reason in :attr:`Supervisor.status`, when the controller is
+  disabled, a joint has not been heard from, its sample is older than the stale timeout (on
+  the node's clock), or the law refuses a measurement (not finite); the zero is sent at once
+  and then every ``hold_repeat_s`` of steady time while that lasts (every tick in lockstep,
+  where each tick is answered);
+- **refusal**: zero torque at once, and the next fresh sample a first step, when the active
+  joints' stamp is not newer than the last step's, jumps by more than the stale timeout, or has
+  not advanced for the stale timeout while samples keep coming;
+- **watchdog**: zero torque when no sample came for a wall-clock timeout, which the steps
+  cannot notice themselves when the node's clock stops with the data (sim time).
+
+The controller node (:mod:`fmtej_controller.controller_node`) only turns messages into calls
+of this class and its results into messages. Times: ``clock()`` is the node's clock (s, sim
+time when the node uses it), ``steady()`` a monotonic clock (s).
+"""
+
+from collections import deque
+import math
+from typing import Any, Callable, NamedTuple
+
+import numpy as np
+
+from fmtej_controller.arm import task_position
+from fmtej_controller.laws import MeasurementError
+from fmtej_controller.sampling import ns_to_time, SampleRefused
+from fmtej_controller.trajectories import (Constant, ExponentialStep, TaskTrajectory)
+
+HOLD_REPEAT_S = 0.02
+"""While holding, the zero command is repeated this often (s, steady clock), not at every
+tick: a timer at 1-2 kHz publishing zeros flooded the plant node it was waiting for (measured:
+the direct HIL loop stalled at 2 kHz). Well below the drive node's command_timeout_s (0.1 s),
+so the drive sees the controller's zeros, not its own timeout."""
+
+
+class ReferenceSource:
+    """The reference the law tracks: a named trajectory from its start, or setpoints.
+
+    :param trajectory: a :class:`fmtej_controller.trajectories.TaskTrajectory`, or None for
+        setpoints: the reference then holds the end-effector where the first measurement
+        finds it and moves to each target as eq. (29) at the setpoint rate.
+    :param arm: the controller's arm model (its reach bounds a target).
+    :param reference_at_zero: the trajectory's t = 0 is node time 0 (a simulation starting at
+        0) instead of the first control step.
+    """
+
+    def __init__(self, trajectory: TaskTrajectory | None, arm: Any,
+                 reference_at_zero: bool = False):
+        self.arm = arm
+        self.setpoints = trajectory is None
+        self.reference_at_zero = reference_at_zero
+        self._trajectory = trajectory
+        self._start = None
+        self._pending = None             # a target that came before the first measurement
+
+    @property
+    def started(self) -> bool:
+        return self._start is not None
+
+    def start(self, now: float, q: list[float], rate: float) -> None:
+        """At the first measurement ``q`` (rad) at node time ``now``: the reference starts;
+        with setpoints it holds the measured y, then moves to a target that came before."""
+        self._start = 0.0 if self.reference_at_zero else now
+        if self.setpoints:
+            y = float(task_position(self.arm, q)[0])
+            self._trajectory = (TaskTrajectory((Constant(y),)) if self._pending is None
+                                else self._move(y, self._pending, rate))
+            self._pending = None
+
+    def restart(self) -> None:
+        """The next measurement starts the reference again (after the controller was
+        re-enabled)."""
+        self._start = None
+
+    def set_target(self, target: float, now: float, rate: float) -> str | None:
+        """A new target y (m) at node time ``now``: the reference moves there from where it is
+        now. Returns a line for the log (None while waiting for the first measurement).
+
+        :raises ValueError: a target that is not finite or beyond the arm's reach.
+        """
+        reach = sum(self.arm.lengths)
+        if not math.isfinite(target) or abs(target) >= reach:
+            raise ValueError(f'ignoring setpoint y = {target} m: it must be finite and within '
+                             f'the reach of {reach:g} m')
+        if self._trajectory is None or self._start is None:
+            self._pending = target            # applied at the first measurement
+            return None
+        here = self._trajectory.sample(now - self._start)[0][0]
+        self._trajectory = self._move(here, target, rate)
+        self._start = now
+        return f'setpoint y = {target:g} m (from {here:.4f} m)'
+
+    @staticmethod
+    def _move(initial, target, rate):
+        """The reference from ``initial`` to ``target`` (m) as eq. (29), at ``rate`` (1/s)."""
+        return TaskTrajectory((ExponentialStep(final=target, rate=rate, initial=initial),))
+
+    def at(self, t: float):
+        """(x_d, x_d', x_d'') at node time ``t`` (s)."""
+        return self._trajectory.sample(t - self._start)
+
+
+class TickResult(NamedTuple):
+    """What one tick asks the node to send."""
+    out: Any            # the law's ControlOutput to publish, or None
+    zero: bool          # send a zero command now
+    refused: bool       # it was a refusal (the node logs the status at WARN)
+
+
+NOTHING = TickResult(None, False, False)
+
+
+class Supervisor:
+    """The newest samples, the reference, and the hold, refusal and watchdog rules.
+
+    :param sampled: the :class:`fmtej_controller.sampling.SampledController` of the law.
+    :param reference: the :class:`ReferenceSource`.
+    :param joint_names: the arm model's joints in order (the names in the joint messages).
+    :param clock: the node's clock (s); ``steady`` a monotonic clock (s).
+    :param stale_timeout: a sample older than this (node time, s) holds; see the module.
+    :param lockstep: every tick is answered (a hold's zero goes with each).
+    :param hold_repeat_s: the repetition of a hold's zero (steady s).
+    """
+
+    def __init__(self, sampled: Any, reference: ReferenceSource, joint_names: tuple[str, ...],
+                 clock: Callable[[], float], steady: Callable[[], float],
+                 stale_timeout: float, lockstep: bool = False,
+                 hold_repeat_s: float = HOLD_REPEAT_S):
+        self.sampled = sampled
+        self.reference = reference
+        self.joint_names = tuple(joint_names)
+        if len(set(self.joint_names)) != len(self.joint_names) or not all(self.joint_names):
+            raise ValueError(f'joint_names must be distinct and not empty, got {joint_names}')
+        self._index = {name: j for j, name in enumerate(self.joint_names)}
+        self.clock, self.steady = clock, steady
+        self.stale_timeout = stale_timeout
+        self.lockstep = lockstep
+        self.hold_repeat_s = hold_repeat_s
+        self.setpoint_rate = 10.0
+        self.enabled = True
+        self.status = 'starting'
+        self.samples = {}           # name -> (position, velocity, receive time s, stamp s, ns)
+        self.last_tau = None        # the last command computed
+        self._last_step_time = None  # node time of the last law step (s)
+        self._held_at = None         # steady time of the last zero sent while holding (s)
+        self.last_input = self.last_tick = steady()
+
+    # --- inputs ----------------------------------------------------------------------------
+
+    def store(self, names, positions, velocities, stamp_ns: int) -> None:
+        """One joint message: its names, positions (rad), rates (rad/s) and stamp (ns)."""
+        now = self.clock()
+        self.last_input = self.steady()
+        stamp = ns_to_time(stamp_ns)
+        joints, q, qd = [], [], []
+        for i, name in enumerate(names):
+            pos = positions[i] if i < len(positions) else math.nan
+            vel = velocities[i] if i < len(velocities) else math.nan
+            self.samples[name] = (pos, vel, now, stamp, stamp_ns)
+            if name in self._index:
+                joints.append(self._index[name])
+                q.append(pos)
+                qd.append(vel)
+        if joints:
+            self.sampled.observe(joints, q, qd, stamp)
+
+    def stamp_ns(self, joint: int) -> int:
+        """Stamp (ns) of the newest sample of joint ``joint``, -1 before any."""
+        sample = self.samples.get(self.joint_names[joint])
+        return -1 if sample is None else sample[4]
+
+    def sample_of(self, joint: int):
+        """(position, velocity, receive time, stamp s, stamp ns) of joint ``joint``'s newest
+        sample."""
+        return self.samples[self.joint_names[joint]]
+
+    def enable(self, enabled: bool) -> None:
+        """Enable (the next sample starts a fresh law step and reference) or disable."""
+        self.enabled = bool(enabled)
+        if self.enabled:
+            self.sampled.reset()
+            self.reference.restart()
+
+    # --- the tick --------------------------------------------------------------------------
+
+    def measurement(self, now: float):
+        """(q, qd) of every joint at node time ``now``, or (None, why there is none)."""
+        q, qd = [], []
+        for name in self.joint_names:
+            if name not in self.samples:
+                return None, f'no {name} measurement received yet'
+            pos, vel, received = self.samples[name][:3]
+            if now - received > self.stale_timeout:
+                return None, f'{name} measurement is stale ({now - received:.3f} s old)'
+            q.append(pos)
+            qd.append(vel)
+        return (q, qd), ''
+
+    def tick(self, now: float) -> TickResult:
+        """One control tick at node time ``now``: a law step on a fresh sample, a hold, a
+        refusal, or nothing."""
+        self.last_tick = self.steady()
+        if not self.enabled:
+            return self.hold('disabled')
+        measured, reason = self.measurement(now)
+        if measured is None:
+            return self.hold(reason)
+        if not self.reference.started:
+            self.reference.start(now, measured[0], self.setpoint_rate)
+        timeout = self.stale_timeout
+        if not self.sampled.due():
+            # No new sample: the plant or drive holds the last command, for as long as the
+            # samples are late by the stale timeout; samples that keep coming with a stamp
+            # that does not advance (all zero, or frozen) are refused after that long.
+            if self._last_step_time is not None and now - self._last_step_time > timeout:
+                self._last_step_time = now
+                return self.refuse(f'shoulder samples arrive but their stamp has not advanced '
+                                   f'for {timeout:g} s')
+            return NOTHING
+        try:
+            out = self.sampled.step(now, self.reference.at, max_dt=timeout)
+        except SampleRefused as exc:
+            # Zero torque and say why; the next sample is a first step (the nominal period),
+            # so nothing is integrated over the bad stamp.
+            return self.refuse(str(exc))
+        except MeasurementError as exc:
+            return self.hold(str(exc))
+        self.status = out.status or 'running'
+        self.last_tau = out.tau
+        self._last_step_time = now
+        self._held_at = None
+        return TickResult(out, False, False)
+
+    def hold(self, reason: str) -> TickResult:
+        """Zero torque and say why; the next active step starts a fresh dt. The zero goes out
+        now and then every ``hold_repeat_s`` (in lockstep with every tick: the repetition
+        interval would make the answer depend on the wall clock)."""
+        self.status = reason + ': commanding zero torque'
+        self.last_tau = None
+        self.sampled.restart()
+        steady = self.steady()
+        if (self.lockstep or self._held_at is None
+                or steady - self._held_at >= self.hold_repeat_s):
+            self._held_at = steady
+            self.sampled.commanded([0.0], self.clock())
+            return TickResult(None, True, False)
+        return NOTHING
+
+    def refuse(self, reason: str) -> TickResult:
+        """A refused sample: zero torque now, and the reason at WARN."""
+        self.status = f'refused a sample: {reason}: commanding zero torque'
+        self.last_tau = None
+        self._held_at = self.steady()
+        self.sampled.commanded([0.0], self.clock())
+        return TickResult(None, True, True)
+
+    def watchdog(self, timeout: float) -> TickResult | None:
+        """The watchdog's check (steady clock): None while samples or ticks came within
+        ``timeout`` s; else a hold (in lockstep only the status: the simulated plant waits for
+        its answer and applies nothing else, and a wall-clock hold would make the run depend
+        on how busy the machine is)."""
+        now = self.steady()
+        quiet, idle = now - self.last_input, now - self.last_tick
+        if quiet <= timeout or idle <= timeout:       # while steps run, they judge staleness
+            return None
+        if self.lockstep:
+            self.status = (f'no tick for {quiet:.2f} s of wall time (lockstep: the plant is '
+                           'waiting or gone)')
+            return NOTHING
+        return self.hold(f'no measurement for {quiet:.2f} s of wall time')
+
+
+class TimingStats:
+    """The control timer's achieved rate, period jitter and state-to-command latency.
+
+    Times are on the node's clock (sim time when ``use_sim_time``), over the last ``window``
+    steps. Latency is the command's publication time minus the header stamp of the newest
+    shoulder and elbow measurements it used (what the sensor saw to what the motor is told);
+    the shoulder's arrival is the part of it before this node had the sample (its stamp to
+    the start of its callback: the publisher's publish, transport and this executor's wake).
+    """
+
+    def __init__(self, window: int = 2000):
+        self._ticks = deque(maxlen=window + 1)
+        self._shoulder = deque(maxlen=window)
+        self._elbow = deque(maxlen=window)
+        self._arrival = deque(maxlen=window)
+
+    def tick(self, now: float) -> None:
+        self._ticks.append(now)
+
+    def latency(self, shoulder: float, elbow: float, arrival: float) -> None:
+        """One command's latencies (s): from the shoulder and elbow stamps it used, and the
+        shoulder sample's arrival."""
+        self._shoulder.append(shoulder)
+        self._elbow.append(elbow)
+        self._arrival.append(arrival)
+
+    def summary(self, nominal_hz: float) -> dict[str, float]:
+        """{key: value} for /diagnostics: rate (Hz), period std/p99/max and latencies (ms)."""
+        out = {'nominal_rate_hz': nominal_hz}
+        if len(self._ticks) > 2:
+            periods = np.diff(np.asarray(self._ticks))
+            out.update(rate_hz=len(periods) / max(self._ticks[-1] - self._ticks[0], 1e-12),
+                       period_std_ms=1e3 * periods.std(),
+                       period_p99_ms=1e3 * np.percentile(periods, 99),
+                       period_max_ms=1e3 * periods.max())
+        for name, samples in (('shoulder', self._shoulder), ('elbow', self._elbow),
+                              ('shoulder_arrival', self._arrival)):
+            if samples:
+                p50, p99 = np.percentile(np.asarray(samples), [50, 99])
+                out[f'{name}_latency_p50_ms'] = 1e3 * p50
+                out[f'{name}_latency_p99_ms'] = 1e3 * p99
+        return out

@@ -1,0 +1,161 @@
+"""The controller node's rules without ROS (fmtej_controller.supervisor): holds, refusals, the
+watchdog and the reference, against a real law on the Table-5 arm."""
+
+import math
+
+import pytest
+
+from fmtej_controller.arm import forward_kinematics, uniform_arm
+from fmtej_controller.laws import law_config, TaskSpaceController
+from fmtej_controller.sampling import SampledController
+from fmtej_controller.supervisor import ReferenceSource, Supervisor, TimingStats
+from fmtej_controller.trajectories import PAPER_TRAJECTORIES
+
+from clocks import ManualClock
+
+ARM = uniform_arm((0.5, 0.5), (0.5, 0.5))
+Q = [-0.68, 1.57]
+STALE = 0.05
+
+
+def make(trajectory='case2', lockstep=False):
+    clock, steady = ManualClock(100.0), ManualClock(5.0)
+    law = TaskSpaceController(ARM, law_config('fmtej', dt=0.001))
+    sampled = SampledController(law, 0.001)
+    ref = ReferenceSource(PAPER_TRAJECTORIES[trajectory]() if trajectory else None, ARM)
+    sup = Supervisor(sampled, ref, ('shoulder', 'elbow'), clock, steady, STALE,
+                     lockstep=lockstep)
+    return sup, clock, steady
+
+
+def sample(sup, clock, stamp, q=Q, qd=(0.0, 0.0)):
+    """Both joints sampled at ``stamp`` (s), received at the clock's time."""
+    ns = int(round(stamp * 1e9))
+    sup.store(['shoulder'], [q[0]], [qd[0]], ns)
+    sup.store(['elbow'], [q[1]], [qd[1]], ns)
+
+
+def test_a_fresh_sample_steps_the_law_once_and_a_repeated_tick_does_nothing():
+    sup, clock, _ = make()
+    sample(sup, clock, 100.0)
+    first = sup.tick(100.0)
+    assert first.out is not None and not first.zero and sup.status == 'running'
+    assert sup.tick(100.0001) == (None, False, False)        # no new sample: nothing
+    clock.t = 100.001
+    sample(sup, clock, 100.001)
+    assert sup.tick(100.001).out is not None
+
+
+def test_missing_and_stale_samples_hold_with_zero_repeated_at_the_hold_interval():
+    sup, clock, steady = make()
+    held = sup.tick(100.0)
+    assert held.zero and 'no shoulder measurement' in sup.status
+    steady.t += 0.005
+    assert not sup.tick(100.005).zero          # within 20 ms: the zero is not repeated
+    steady.t += 0.02
+    assert sup.tick(100.025).zero
+    sample(sup, clock, 100.0)
+    assert sup.tick(100.0).out is not None
+    clock.t = 100.0 + STALE + 0.01               # the samples are now older than the timeout
+    result = sup.tick(clock.t)
+    assert result.zero and 'stale' in sup.status and sup.last_tau is None
+
+
+def test_in_lockstep_every_held_tick_carries_its_zero():
+    sup, _, _ = make(lockstep=True)
+    assert all(sup.tick(100.0 + k * 1e-3).zero for k in range(5))
+
+
+@pytest.mark.parametrize('stamp, word', [(99.999, 'not newer'), (100.2, 'more than')])
+def test_a_stamp_going_back_or_jumping_is_refused_and_the_next_good_one_steps(stamp, word):
+    sup, clock, _ = make()
+    sample(sup, clock, 100.0)
+    assert sup.tick(100.0).out is not None
+    clock.t = 100.001
+    sample(sup, clock, stamp)
+    refused = sup.tick(100.001)
+    assert refused.zero and refused.refused and word in sup.status
+    clock.t = 100.002
+    sample(sup, clock, stamp + 0.001)
+    recovered = sup.tick(100.002)
+    assert recovered.out is not None and sup.status == 'running'
+    # Nothing was integrated over the bad stamp: the step after it is a first step.
+    assert math.isfinite(recovered.out.internals['integral'][0])
+    assert abs(recovered.out.internals['integral'][0]) < 1e-3
+
+
+def test_samples_whose_stamp_never_advances_are_refused_after_the_stale_timeout():
+    sup, clock, _ = make()
+    sample(sup, clock, 100.0)
+    assert sup.tick(100.0).out is not None
+    for k in range(1, 60):                        # fresh arrivals, frozen stamp, for 59 ms
+        clock.t = 100.0 + k * 1e-3
+        sample(sup, clock, 100.0)
+        result = sup.tick(clock.t)
+        if result.refused:
+            break
+    assert result.refused and 'stamp has not advanced' in sup.status
+    assert clock.t == pytest.approx(100.0 + STALE + 1e-3)
+
+
+def test_disabled_holds_and_enabling_starts_a_fresh_step_and_reference():
+    sup, clock, _ = make()
+    sample(sup, clock, 100.0)
+    sup.tick(100.0)
+    sup.enable(False)
+    assert sup.tick(100.0).zero and sup.status.startswith('disabled')
+    sup.enable(True)
+    assert not sup.reference.started
+    clock.t = 100.001
+    sample(sup, clock, 100.001)
+    assert sup.tick(100.001).out is not None and sup.reference.started
+
+
+def test_the_watchdog_holds_when_samples_and_ticks_stop_but_only_says_so_in_lockstep():
+    sup, clock, steady = make()
+    assert sup.watchdog(0.5) is None
+    steady.t += 0.6
+    result = sup.watchdog(0.5)
+    assert result.zero and 'no measurement for 0.60 s' in sup.status
+    lock, _, lsteady = make(lockstep=True)
+    lsteady.t += 0.6
+    quiet = lock.watchdog(0.5)
+    assert not quiet.zero and 'lockstep' in lock.status
+
+
+def test_setpoints_hold_where_the_arm_is_then_move_to_each_target():
+    sup, clock, _ = make(trajectory=None)
+    ref = sup.reference
+    assert ref.set_target(0.3, 100.0, 10.0) is None          # before any measurement
+    sample(sup, clock, 100.0)
+    sup.tick(100.0)
+    y0 = float(forward_kinematics(ARM, Q)[1])
+    # The early target is where the reference goes, from the measured y, as eq. (29).
+    assert ref.at(100.0)[0][0] == pytest.approx(y0)
+    assert ref.at(110.0)[0][0] == pytest.approx(0.3)
+    line = ref.set_target(-0.2, 110.0, 10.0)
+    assert 'setpoint y = -0.2 m' in line and ref.at(120.0)[0][0] == pytest.approx(-0.2)
+    for bad in (math.nan, 1.0, -2.0):
+        with pytest.raises(ValueError, match='reach'):
+            ref.set_target(bad, 120.0, 10.0)
+
+
+def test_unknown_joint_names_are_kept_but_not_fed_to_the_law():
+    sup, clock, _ = make()
+    sup.store(['gripper'], [0.1], [0.0], 100_000_000_000)
+    result = sup.tick(100.0)
+    assert 'gripper' in sup.samples and result.zero and 'no shoulder measurement' in sup.status
+    with pytest.raises(ValueError, match='distinct'):
+        Supervisor(sup.sampled, sup.reference, ('a', 'a'), clock, clock, STALE)
+
+
+def test_timing_figures_are_the_percentiles_of_what_was_recorded():
+    stats = TimingStats(window=100)
+    for k in range(101):
+        stats.tick(k * 1e-3)
+        stats.latency(2e-4 + k * 1e-6, 1e-3, 1e-4)
+    figures = stats.summary(1000.0)
+    assert figures['rate_hz'] == pytest.approx(1000.0)
+    # The window keeps the last 100: latencies of 0.201 to 0.300 ms, median 0.2505 ms.
+    assert figures['shoulder_latency_p50_ms'] == pytest.approx(0.2505, abs=1e-9)
+    assert figures['shoulder_arrival_latency_p99_ms'] == pytest.approx(0.1)
