@@ -159,7 +159,7 @@ class LawConfig:
     rest_rate_mps: float = 0.0
     rest_hysteresis: float = 2.0
     rest_leak_s: float = 0.0
-    observer: ObserverConfig = None
+    observer: ObserverConfig | None = None
 
     def __post_init__(self):
         if self.law not in LAW_NAMES + ('mtej_i',):

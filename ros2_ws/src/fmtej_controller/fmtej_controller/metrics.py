@@ -408,7 +408,7 @@ def _format_number(x: Any, scale: float = 1.0) -> str:
 
 def _band_header(rows: Mapping[str, Mapping[str, Any]], key: str, header: str) -> str:
     """Put the settling band into the header when every row used the same one."""
-    bands = {row.get(key) for row in rows.values()} - {None}
+    bands = {row[key] for row in rows.values() if row.get(key) is not None}
     if len(bands) != 1:
         return header
     return header.replace(' (s)', f' +-{float(bands.pop()) * 1e3:.3g} mm (s)')
@@ -423,7 +423,8 @@ def _window_header(rows: Mapping[str, Mapping[str, Any]], header: str) -> str:
 
     ``'torque std (N m)'`` becomes ``'torque std t>10 s (N m)'``.
     """
-    starts = {row.get('torque_window_start_s') for row in rows.values()} - {None}
+    starts = {row['torque_window_start_s'] for row in rows.values()
+              if row.get('torque_window_start_s') is not None}
     if len(starts) != 1:
         return header
     name, unit = header.rsplit(' (', 1)

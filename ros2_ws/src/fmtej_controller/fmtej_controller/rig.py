@@ -63,20 +63,22 @@ def arm_fields_from_urdf(text: str) -> dict[str, tuple[float, ...]]:
         raise UrdfError(f'not valid XML: {exc}') from None
     joints = {j.get('name'): j for j in root.findall('joint')}
     links = {k.get('name'): k for k in root.findall('link')}
-    out = {'lengths': [], 'com': [], 'masses': [], 'inertias': []}
+    out: dict[str, list[float]] = {'lengths': [], 'com': [], 'masses': [], 'inertias': []}
     for joint, link, nxt in CHAIN:
         for name, table in ((joint, joints), (nxt, joints), (link, links)):
             if name not in table:
                 raise UrdfError(f'no {name!r} in the URDF')
-        if joints[nxt].find('parent').get('link') != link:
+        parent = joints[nxt].find('parent')
+        if parent is None or parent.get('link') != link:
             raise UrdfError(f'joint {nxt!r} must hang from {link!r}')
         axis = joints[joint].find('axis')
         if axis is not None and _floats(axis, 'xyz', f'joint {joint}', 3) != [0.0, 0.0, 1.0]:
             raise UrdfError(f'joint {joint!r} must turn about z (the arm is planar)')
         x, y, _ = _floats(joints[nxt].find('origin'), 'xyz', f'joint {nxt} origin', 3)
         inertial = links[link].find('inertial')
-        cx, cy, _ = _floats(inertial.find('origin') if inertial is not None else None, 'xyz',
-                            f'link {link} inertial origin', 3)
+        if inertial is None:
+            raise UrdfError(f'link {link!r} has no inertial')
+        cx, cy, _ = _floats(inertial.find('origin'), 'xyz', f'link {link} inertial origin', 3)
         if y != 0.0 or cy != 0.0:
             raise UrdfError(f'link {link!r}: the next joint and the centre of mass must lie on '
                             'its x axis')

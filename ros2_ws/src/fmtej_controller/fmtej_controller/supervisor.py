@@ -54,8 +54,8 @@ class ReferenceSource:
         self.setpoints = trajectory is None
         self.reference_at_zero = reference_at_zero
         self._trajectory = trajectory
-        self._start = None
-        self._pending = None             # a target that came before the first measurement
+        self._start: float | None = None
+        self._pending: float | None = None   # a target that came before the first measurement
 
     @property
     def started(self) -> bool:
@@ -87,7 +87,7 @@ class ReferenceSource:
             raise ValueError(f'ignoring setpoint y = {target} m: it must be finite and within '
                              f'the reach of {reach:g} m')
         if self._trajectory is None or self._start is None:
-            self._pending = target            # applied at the first measurement
+            self._pending = float(target)     # applied at the first measurement
             return None
         here = self._trajectory.sample(now - self._start)[0][0]
         self._trajectory = self._move(here, target, rate)
@@ -100,7 +100,9 @@ class ReferenceSource:
         return TaskTrajectory((ExponentialStep(final=target, rate=rate, initial=initial),))
 
     def at(self, t: float):
-        """(x_d, x_d', x_d'') at node time ``t`` (s)."""
+        """(x_d, x_d', x_d'') at node time ``t`` (s), once started."""
+        if self._trajectory is None or self._start is None:
+            raise RuntimeError('the reference starts at the first measurement')
         return self._trajectory.sample(t - self._start)
 
 
@@ -143,10 +145,11 @@ class Supervisor:
         self.setpoint_rate = 10.0
         self.enabled = True
         self.status = 'starting'
-        self.samples = {}           # name -> (position, velocity, receive time s, stamp s, ns)
-        self.last_tau = None        # the last command computed
-        self._last_step_time = None  # node time of the last law step (s)
-        self._held_at = None         # steady time of the last zero sent while holding (s)
+        # name -> (position, velocity, receive time s, stamp s, stamp ns)
+        self.samples: dict[str, tuple[float, float, float, float, int]] = {}
+        self.last_tau: list[float] | None = None     # the last command computed
+        self._last_step_time: float | None = None    # node time of the last law step (s)
+        self._held_at: float | None = None  # steady time of the last zero sent while holding
         self.last_input = self.last_tick = steady()
 
     # --- inputs ----------------------------------------------------------------------------
@@ -285,10 +288,10 @@ class TimingStats:
     """
 
     def __init__(self, window: int = 2000):
-        self._ticks = deque(maxlen=window + 1)
-        self._shoulder = deque(maxlen=window)
-        self._elbow = deque(maxlen=window)
-        self._arrival = deque(maxlen=window)
+        self._ticks: deque[float] = deque(maxlen=window + 1)
+        self._shoulder: deque[float] = deque(maxlen=window)
+        self._elbow: deque[float] = deque(maxlen=window)
+        self._arrival: deque[float] = deque(maxlen=window)
 
     def tick(self, now: float) -> None:
         self._ticks.append(now)
@@ -302,7 +305,7 @@ class TimingStats:
 
     def summary(self, nominal_hz: float) -> dict[str, float]:
         """{key: value} for /diagnostics: rate (Hz), period std/p99/max and latencies (ms)."""
-        out = {'nominal_rate_hz': nominal_hz}
+        out: dict[str, float] = {'nominal_rate_hz': nominal_hz}
         if len(self._ticks) > 2:
             periods = np.diff(np.asarray(self._ticks))
             out.update(rate_hz=len(periods) / max(self._ticks[-1] - self._ticks[0], 1e-12),

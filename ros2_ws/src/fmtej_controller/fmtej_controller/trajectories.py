@@ -312,7 +312,8 @@ class TaskTrajectory:
             # The paper's task is one coordinate: skip the transpose on the hot path.
             v, d, dd = comps[0].sample(t)
             return (v,), (d,), (dd,)
-        return tuple(zip(*[c.sample(t) for c in comps]))
+        x, xd, xdd = zip(*[c.sample(t) for c in comps])
+        return x, xd, xdd
 
     def sample_array(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Return ``(x_d, x_d', x_d'')`` for times ``t``, each of shape ``t.shape + (m,)``."""

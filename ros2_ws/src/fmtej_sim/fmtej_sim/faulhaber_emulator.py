@@ -195,7 +195,9 @@ class EmulatedDrive:
             return INVALID
         self.continuous_ma = arg
 
-    def _mode(self, mode):
+    @staticmethod
+    def _mode(mode):
+        """The handler of a mode command (VOLTMOD, CONTMOD) that sets ``mode``."""
         def set_mode(self, arg):
             if arg is not None:
                 return INVALID
@@ -228,7 +230,7 @@ class EmulatedDrive:
         self._home_angle = self.motor_angle - 2.0 * math.pi * value / self.encoder_counts
 
     _COMMANDS = {'EN': _en, 'DI': _di, 'U': _u, 'V': _v, 'LPC': _lpc, 'LCC': _lcc,
-                 'VOLTMOD': _mode(None, 'voltage'), 'CONTMOD': _mode(None, 'velocity'),
+                 'VOLTMOD': _mode('voltage'), 'CONTMOD': _mode('velocity'),
                  'ANSW': _answ, 'ENCRES': _encres, 'BAUD': _baud, 'HO': _ho}
 
     # --- the motor --------------------------------------------------------------------------

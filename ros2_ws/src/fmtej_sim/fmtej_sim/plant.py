@@ -30,6 +30,7 @@ floats per joint, like the controller's hot path.
 
 from dataclasses import dataclass, field, replace
 import math
+from typing import Any
 
 import numpy as np
 
@@ -100,16 +101,18 @@ class PlantParams:
     :param actuation_jitter_s: extra delay per command, uniform in [0, jitter] (s).
     """
 
+    # Per-joint (or per-actuator) values: one number for all, or a sequence; __post_init__
+    # stores tuples.
     arm: PlanarArm
-    viscous: tuple = 0.0
-    coulomb: tuple = 0.0
-    static: tuple = None
-    deadband: tuple = 0.0
-    torque_limit: tuple = math.inf
-    backlash: tuple = 0.0
-    encoder_counts: tuple = 0.0
-    position_noise: tuple = 0.0
-    velocity_noise: tuple = 0.0
+    viscous: Any = 0.0
+    coulomb: Any = 0.0
+    static: Any = None
+    deadband: Any = 0.0
+    torque_limit: Any = math.inf
+    backlash: Any = 0.0
+    encoder_counts: Any = 0.0
+    position_noise: Any = 0.0
+    velocity_noise: Any = 0.0
     substeps: int = 1
     event_splits: int = 4
     shoulder_rate_hz: float = 0.0

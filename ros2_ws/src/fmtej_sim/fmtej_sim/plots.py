@@ -123,7 +123,7 @@ def _torque(columns: Columns, n: int, who: str) -> tuple[np.ndarray | None, str]
     return _column(columns, 'tau_cmd', n, who), 'commanded'
 
 
-def _save(fig: Figure, out_path: Path) -> Path:
+def _save(fig: Figure, out_path: str | Path) -> Path:
     out_path = Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out_path, dpi=DPI)

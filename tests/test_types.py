@@ -1,0 +1,39 @@
+"""mypy over the pure modules (every module of the three packages that imports no ROS at its
+top): the type hints they carry must agree with the code (issue #14)."""
+
+from pathlib import Path
+import re
+import subprocess
+import sys
+
+SRC = Path(__file__).resolve().parents[1] / 'ros2_ws' / 'src'
+PACKAGES = ('fmtej_controller', 'fmtej_sim', 'fmtej_vision')
+ROS_IMPORT = re.compile(r'^(from|import) (rclpy|rcl_interfaces|sensor_msgs|std_msgs|'
+                        r'diagnostic_msgs|geometry_msgs|rosgraph_msgs|std_srvs|'
+                        r'builtin_interfaces)\b', re.M)
+
+
+def pure_modules():
+    return sorted(path for package in PACKAGES for path in (SRC / package / package).glob('*.py')
+                  if not ROS_IMPORT.search(path.read_text(encoding='utf-8')))
+
+
+def test_the_pure_modules_are_many_and_none_imports_ros():
+    modules = pure_modules()
+    names = {p.stem for p in modules}
+    # The cores the nodes adapt are among them (a regex gone wrong would check nothing).
+    assert {'arm', 'laws', 'fuzzy', 'supervisor', 'sampling', 'scenario', 'plant', 'metrics',
+            'detection', 'calibration'} <= names, names
+    assert not names & {'controller_node', 'plant_node', 'vision_node', 'drive_node'}
+
+
+def test_mypy_finds_no_type_error_in_the_pure_modules(tmp_path):
+    paths = ':'.join(str(SRC / package) for package in PACKAGES)
+    result = subprocess.run(
+        [sys.executable, '-m', 'mypy', '--python-version', '3.11', '--ignore-missing-imports',
+         '--follow-imports=silent', '--no-site-packages', '--cache-dir', str(tmp_path),
+         *map(str, pure_modules())],
+        capture_output=True, text=True, env={'MYPYPATH': paths, 'PATH': '/usr/bin:/bin'},
+        timeout=600)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert 'Success: no issues found' in result.stdout
