@@ -312,6 +312,14 @@ def test_the_gains_default_to_the_chosen_laws_own_with_their_ranges(law, ki):
         refused = node.set_parameters([Parameter('kp', value=-4.0)])[0]
         assert not refused.successful
         assert node._controller.config.kp == law_config(law).kp
+        # The node's own settings are declared the same way, from NodeSettings.
+        rate, stale = node.describe_parameters(['control_rate_hz', 'stale_timeout_s'])
+        assert rate.read_only and '(Hz)' in rate.description
+        assert (rate.floating_point_range[0].from_value,
+                rate.floating_point_range[0].to_value) == (10.0, 5000.0)
+        assert not node.set_parameters([Parameter('stale_timeout_s', value=20.0)])[0].successful
+        assert node.set_parameters([Parameter('stale_timeout_s', value=0.2)])[0].successful
+        assert node._sup.stale_timeout == 0.2
     finally:
         node.destroy_node()
         rclpy.try_shutdown(context=context)

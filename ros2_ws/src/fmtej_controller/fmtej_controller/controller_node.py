@@ -23,13 +23,13 @@ shoulder sample the step answers), with ``legacy_topics`` also ``fmtej/reference
 Services: ``~/enable`` (std_srvs/SetBool), ``~/reset_integrator`` (std_srvs/Trigger).
 """
 
-from dataclasses import replace
+from dataclasses import dataclass, replace
 import math
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PointStamped
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
@@ -41,7 +41,7 @@ from fmtej_controller.arm import PlanarArm
 from fmtej_controller.laws import ControlConfigError, INTERNAL_NAMES, LawConfig
 from fmtej_controller.node_runner import (declare_parameters, diagnostics_message, EXECUTORS,
                                           refuse_use_sim_time_changes, run_node)
-from fmtej_controller.parameters import ARM_PARAMETERS, parameter_specs
+from fmtej_controller.parameters import ARM_PARAMETERS, described, parameter_specs
 from fmtej_controller.registry import build_controller, CONTROLLER_NAMES, controller_config
 from fmtej_controller.rig import rig_arm_fields
 from fmtej_controller.sampling import (InputGuard, ns_to_time,  # noqa: F401
@@ -62,8 +62,66 @@ hold's zero; 0: nothing was due), the lockstep tick it answers (-1 without locks
 law's internals (:data:`fmtej_controller.laws.INTERNAL_NAMES`)."""
 
 
-def _range(low, high):
-    return [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
+@dataclass(frozen=True)
+class NodeSettings:
+    """The controller node's own parameters (the law's come from its configuration, the arm
+    model's from the rig's URDF): declared from these fields by
+    :func:`fmtej_controller.node_runner.declare_parameters`."""
+
+    controller: str = described(
+        'fmtej_rig', f'controller: one of {", ".join(CONTROLLER_NAMES)} (fmtej_rig: the fuzzy '
+        "MTEJ for the rig's loop, docs/control-laws.md; ann: the section-5 neural-network "
+        'baseline)', read_only=True)
+    control_rate_hz: float = described(1000.0, 'timer rate of the control step', unit='Hz',
+                                       low=10.0, high=5000.0, read_only=True)
+    trajectory: str = described(
+        'case2', f'reference: {", ".join(PAPER_TRAJECTORIES)}, or setpoint (targets y in m on '
+        'fmtej/setpoint, geometry_msgs/PointStamped)', read_only=True)
+    setpoint_rate: float = described(
+        10.0, 'with trajectory setpoint: the reference moves to a new target as eq. (29), '
+        'y0 + (y - y0)(1 - exp(-rate t)); 10 as case 2', unit='1/s', low=0.01, high=1000.0)
+    stale_timeout_s: float = described(0.05, 'a measurement older than this commands zero '
+                                       'torque', unit='s', low=1e-3, high=10.0)
+    watchdog_timeout_s: float = described(
+        0.5, 'wall-clock seconds without any measurement after which zero torque is commanded '
+        'even when the node clock stands still (sim time with a dead /clock)', unit='s',
+        low=0.01, high=60.0)
+    fresh_samples_only: bool = described(
+        True, 'compute and publish only on a new shoulder sample (a new stamp); a tick without '
+        'one does nothing: a timer faster than the drive must not feed the law repeated '
+        'samples, nor flood the drive with commands', read_only=True)
+    trigger: str = described(
+        'timer', 'what steps the law: timer (a fresh sample is taken up at the next tick of '
+        "control_rate_hz) or sample (in the shoulder sample's own callback: no wait for a "
+        'tick; the timer then only supervises, at control_rate_hz / 10)', read_only=True)
+    max_input_rate_hz: float = described(
+        2000.0, 'input flood guard: measurements beyond this sustained rate per topic (bursts '
+        'of 0.05 s of it pass) are dropped on arrival and counted, and /diagnostics warns; the '
+        'fastest sensor here is the 1 kHz simulated plant, so twice that. 0 = no limit; never '
+        'applied in lockstep (every sample counts there)', unit='msg/s', low=0.0, high=1e6,
+        read_only=True)
+    lockstep: bool = described(
+        False, "step on the plant's sim/lockstep ticks (a simulated plant in sim time that "
+        'waits for each answer) instead of on the timer: each tick is answered once, on '
+        'fmtej/state, after every sample it announces has come; the reliable sample '
+        'subscriptions it needs are made too', read_only=True)
+    wait_for_state_subscribers: int = described(
+        0, 'in lockstep, answer no tick before fmtej/state has this many matched '
+        'subscriptions (the plant and a recorder: 2), so a recording holds every step from '
+        'the first', read_only=True)
+    reference_at_zero: bool = described(
+        False, "the reference's t = 0 is node time 0 (a simulation that starts at 0) instead "
+        'of the first control step', read_only=True)
+    legacy_topics: bool = described(
+        False, 'also publish fmtej/reference, fmtej/end_effector and fmtej/debug per step '
+        '(what fmtej/state carries in one stamped message)', read_only=True)
+    observer_horizon_s: float = described(
+        -1.0, "for a controller with an observer (fmtej_rig): how far ahead it predicts the "
+        "state, the loop's actuation delay; < 0: the controller's own (1.5 ms)", unit='s',
+        low=-1.0, high=0.5, read_only=True)
+    joint_names: tuple = described(
+        JOINT_NAMES, "the names of the arm model's joints in the joint messages, in model "
+        'order (the active shoulder, then the passive elbow)', read_only=True)
 
 
 class ControllerNode(Node):
@@ -73,71 +131,17 @@ class ControllerNode(Node):
     def __init__(self, **kwargs):
         super().__init__('fmtej_controller', **kwargs)
         ro = ParameterDescriptor(read_only=True)
-        self.declare_parameter('controller', 'fmtej_rig', ParameterDescriptor(
-            read_only=True, description='controller: one of '
-            f'{", ".join(CONTROLLER_NAMES)} (fmtej_rig: the fuzzy MTEJ for the rig\'s '
-            'loop, docs/control-laws.md; ann: the section-5 neural-network baseline)'))
+        declare_parameters(self, parameter_specs(NodeSettings))
         controller = self.get_parameter('controller').value
         if controller not in CONTROLLER_NAMES:
             raise ValueError(f'controller must be one of {CONTROLLER_NAMES}, got '
                              f'{controller!r}')
-        self.declare_parameter('control_rate_hz', 1000.0, ParameterDescriptor(
-            read_only=True, description='timer rate of the control step (Hz)',
-            floating_point_range=_range(10.0, 5000.0)))
-        self.declare_parameter('trajectory', 'case2', ParameterDescriptor(
-            read_only=True, description=f'reference: {", ".join(PAPER_TRAJECTORIES)}, or '
-            'setpoint (targets y in m on fmtej/setpoint, geometry_msgs/PointStamped)'))
-        self.declare_parameter('setpoint_rate', 10.0, ParameterDescriptor(
-            description='with trajectory setpoint: the reference moves to a new target as '
-            'eq. (29), y0 + (y - y0)(1 - exp(-rate t)) (1/s; 10 as case 2)',
-            floating_point_range=_range(0.01, 1000.0)))
-        self.declare_parameter('stale_timeout_s', 0.05, ParameterDescriptor(
-            description='a measurement older than this commands zero torque (s)',
-            floating_point_range=_range(1e-3, 10.0)))
-        self.declare_parameter('watchdog_timeout_s', 0.5, ParameterDescriptor(
-            description='wall-clock seconds without any measurement after which zero torque '
-            'is commanded even when the node clock stands still (sim time with a dead /clock)',
-            floating_point_range=_range(0.01, 60.0)))
-        self.declare_parameter('fresh_samples_only', True, ParameterDescriptor(
-            read_only=True, description='compute and publish only on a new shoulder sample (a '
-            'new stamp); a tick without one does nothing: a timer faster than the drive must '
-            'not feed the law repeated samples, nor flood the drive with commands'))
         # Every law setting's default is its configuration's (fmtej_controller.laws): the
         # chosen law's preset, so that mtej_i100 gets its kI of 100.
         law_defaults = controller_config(controller)
         self.declare_parameter('filter_cutoff_hz', law_defaults.filter_cutoff_hz,
                                ParameterDescriptor(read_only=True, description='command '
                                                    'low-pass cut-off (Hz), 0 = off'))
-        self.declare_parameter('trigger', 'timer', ParameterDescriptor(
-            read_only=True, description='what steps the law: timer (a fresh sample is taken '
-            'up at the next tick of control_rate_hz) or sample (in the shoulder sample\'s '
-            'own callback: no wait for a tick; the timer then only supervises, at '
-            'control_rate_hz / 10)'))
-        self.declare_parameter('max_input_rate_hz', 2000.0, ParameterDescriptor(
-            read_only=True, description='input flood guard: measurements beyond this '
-            'sustained rate per topic (msg/s, bursts of 0.05 s of it pass) are dropped on '
-            'arrival and counted, and /diagnostics warns; the fastest sensor here is the 1 kHz '
-            'simulated plant, so twice that. 0 = no limit; never applied in lockstep (every '
-            'sample counts there)', floating_point_range=_range(0.0, 1e6)))
-        self.declare_parameter('lockstep', False, ParameterDescriptor(
-            read_only=True, description='step on the plant\'s sim/lockstep ticks (a simulated '
-            'plant in sim time that waits for each answer) instead of on the timer: each '
-            'tick is answered once, on fmtej/state, after every sample it announces has '
-            'come; the reliable sample subscriptions it needs are made too'))
-        self.declare_parameter('wait_for_state_subscribers', 0, ParameterDescriptor(
-            read_only=True, description='in lockstep, answer no tick before fmtej/state has '
-            'this many matched subscriptions (the plant and a recorder: 2), so a recording '
-            'holds every step from the first'))
-        self.declare_parameter('reference_at_zero', False, ParameterDescriptor(
-            read_only=True, description='the reference\'s t = 0 is node time 0 (a simulation '
-            'that starts at 0) instead of the first control step'))
-        self.declare_parameter('legacy_topics', False, ParameterDescriptor(
-            read_only=True, description='also publish fmtej/reference, fmtej/end_effector and '
-            'fmtej/debug per step (what fmtej/state carries in one stamped message)'))
-        self.declare_parameter('observer_horizon_s', -1.0, ParameterDescriptor(
-            read_only=True, description='for a controller with an observer (fmtej_rig): how '
-            'far ahead it predicts the state, the loop\'s actuation delay (s); < 0: the '
-            'controller\'s own (1.5 ms)', floating_point_range=_range(-1.0, 0.5)))
         # The arm model: the rig's (its URDF, fmtej_controller.rig) unless told otherwise.
         rig = rig_arm_fields()
         for name, field in ARM_PARAMETERS:
@@ -163,9 +167,6 @@ class ControllerNode(Node):
         # fmtej_rig): the rule the offline runner uses too.
         self._sampled = SampledController(self._controller, self._period,
                                           fresh_only=bool(gp('fresh_samples_only').value))
-        self.declare_parameter('joint_names', list(JOINT_NAMES), ParameterDescriptor(
-            read_only=True, description='the names of the arm model\'s joints in the joint '
-            'messages, in model order (the active shoulder, then the passive elbow)'))
 
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self._lockstep = bool(gp('lockstep').value)

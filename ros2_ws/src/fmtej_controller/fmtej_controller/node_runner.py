@@ -79,7 +79,8 @@ def declare_parameters(node, specs, read_only=False):
     integer range); the configuration dataclass stays the only place they are written."""
     from rcl_interfaces.msg import FloatingPointRange, IntegerRange
     for spec in specs:
-        descriptor = ParameterDescriptor(description=spec.description, read_only=read_only)
+        descriptor = ParameterDescriptor(description=spec.description,
+                                         read_only=read_only or spec.read_only)
         if spec.low is not None and spec.high is not None:
             if isinstance(spec.default, bool) or not isinstance(spec.default, (int, float)):
                 raise TypeError(f'{spec.name}: a range needs a number, got {spec.default!r}')
@@ -89,7 +90,8 @@ def declare_parameters(node, specs, read_only=False):
             else:
                 descriptor.floating_point_range = [FloatingPointRange(
                     from_value=float(spec.low), to_value=float(spec.high), step=0.0)]
-        node.declare_parameter(spec.name, spec.default, descriptor)
+        default = list(spec.default) if isinstance(spec.default, tuple) else spec.default
+        node.declare_parameter(spec.name, default, descriptor)
 
 
 def refuse_use_sim_time_changes(node):

@@ -27,20 +27,23 @@ class ParameterSpec(NamedTuple):
     low: float | None    # allowed range (inclusive), None: unbounded
     high: float | None
     description: str     # with the unit
+    read_only: bool = False
 
 
 def described(default: Any, description: str, *, unit: str = '', low: float | None = None,
-              high: float | None = None, parameter: str | None = None) -> Any:
+              high: float | None = None, parameter: str | None = None,
+              read_only: bool = False) -> Any:
     """A dataclass field with ``default``, described for a node parameter.
 
     :param description: what it is (the unit is added in parentheses).
     :param low: the node's lowest accepted value, ``high`` the highest (the dataclass's own
         ``__post_init__`` still checks what it needs).
     :param parameter: the node parameter's name (default: the field's name).
+    :param read_only: the node parameter is fixed once the node runs.
     """
     return dataclasses.field(default=default, metadata={
         'description': description, 'unit': unit, 'low': low, 'high': high,
-        'parameter': parameter})
+        'parameter': parameter, 'read_only': read_only})
 
 
 def parameter_specs(config: Any) -> tuple[ParameterSpec, ...]:
@@ -54,5 +57,5 @@ def parameter_specs(config: Any) -> tuple[ParameterSpec, ...]:
         default = getattr(config, f.name) if not isinstance(config, type) else f.default
         text = meta['description'] + (f' ({meta["unit"]})' if meta['unit'] else '')
         out.append(ParameterSpec(meta['parameter'] or f.name, f.name, default, meta['low'],
-                                 meta['high'], text))
+                                 meta['high'], text, meta['read_only']))
     return tuple(out)
