@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from fmtej_controller.arm import forward_kinematics
-from fmtej_controller.rig import arm_fields_from_urdf, rig_arm_fields, UrdfError
+from fmtej_controller.rig import (arm_fields_from_urdf, joint_fields_from_urdf, rig_arm_fields,
+                                  rig_joint_fields, UrdfError)
 from fmtej_sim.presets import build_plant, preset_dict
 
 REPO = Path(__file__).resolve().parents[1]
@@ -89,16 +90,19 @@ def test_urdf_forward_kinematics_is_the_cores():
             np.testing.assert_allclose(urdf.position(link, angles)[:2], point, atol=1e-12)
 
 
-def test_urdf_joints_are_one_driven_and_one_passive_with_the_rig_limits():
+def test_urdf_joints_are_one_driven_and_one_passive():
     urdf = Urdf(URDF)
     assert urdf.joints['shoulder'].get('type') == 'revolute'
     assert urdf.joints['elbow'].get('type') == 'continuous'      # passive, no stop
-    limit = urdf.joints['shoulder'].find('limit')
-    assert float(limit.get('effort')) == RIG.torque_limit[0]
-    for name, i in (('shoulder', 0), ('elbow', 1)):
-        dyn = urdf.joints[name].find('dynamics')
-        assert float(dyn.get('damping')) == pytest.approx(RIG.viscous[i])
-        assert float(dyn.get('friction')) == pytest.approx(RIG.coulomb[i])
+
+
+def test_the_rig_presets_friction_and_limit_are_the_urdfs_joints():
+    fields = joint_fields_from_urdf(URDF.read_text())
+    assert RIG.viscous == fields['viscous'] and RIG.coulomb == fields['coulomb']
+    assert RIG.torque_limit == fields['torque_limit']
+    assert rig_joint_fields() == fields
+    # The breakaway level the URDF has no field for stays above the Coulomb level it reads.
+    assert RIG.static[0] >= RIG.coulomb[0]
 
 
 def test_the_rig_arm_is_the_urdfs_links_read_once():

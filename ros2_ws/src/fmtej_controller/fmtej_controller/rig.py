@@ -2,7 +2,8 @@
 
 ``urdf/fmtej_arm.urdf`` is what robot_state_publisher and RViz draw; the controller node's
 default arm model (its ``link_*`` parameters) and the simulator's ``rig`` preset
-(:mod:`fmtej_sim.presets`) are read from it here, so a changed link is changed once. The
+(:mod:`fmtej_sim.presets`: links, joint damping and friction, torque limit) are read from it
+here, so a changed link is changed once. The
 motor and gearhead figures live in :class:`fmtej_controller.faulhaber.MotorModel`.
 
 The URDF's conventions (checked when it is read): a chain ``base_link`` - ``shoulder`` -
@@ -88,6 +89,29 @@ def arm_fields_from_urdf(text: str) -> dict[str, tuple[float, ...]]:
         out['inertias'].append(_floats(inertial.find('inertia'), 'izz',
                                        f'link {link} inertia', 1)[0])
     return {k: tuple(v) for k, v in out.items()}
+
+
+def joint_fields_from_urdf(text: str) -> dict[str, tuple[float, ...]]:
+    """{viscous, coulomb} per joint (N m s/rad, N m) from the joints' ``<dynamics damping
+    friction>`` and {torque_limit} of the driven joint (N m) from its ``<limit effort>``: the
+    simulator's friction and saturation of the rig (its ``rig`` preset)."""
+    root = ET.fromstring(text)
+    joints = {j.get('name'): j for j in root.findall('joint')}
+    viscous, coulomb = [], []
+    for joint, _, _ in CHAIN:
+        dynamics = joints[joint].find('dynamics')
+        viscous.append(_floats(dynamics, 'damping', f'joint {joint} dynamics', 1)[0])
+        coulomb.append(_floats(dynamics, 'friction', f'joint {joint} dynamics', 1)[0])
+    limit = joints[CHAIN[0][0]].find('limit')
+    effort = _floats(limit, 'effort', f'joint {CHAIN[0][0]} limit', 1)[0]
+    return {'viscous': tuple(viscous), 'coulomb': tuple(coulomb), 'torque_limit': (effort,)}
+
+
+@functools.lru_cache(maxsize=1)
+def rig_joint_fields() -> dict[str, tuple[float, ...]]:
+    """The rig's joint friction and torque limit of :func:`urdf_path`'s URDF
+    (:func:`joint_fields_from_urdf`)."""
+    return joint_fields_from_urdf(urdf_path().read_text(encoding='utf-8'))
 
 
 @functools.lru_cache(maxsize=1)

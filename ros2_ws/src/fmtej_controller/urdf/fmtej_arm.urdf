@@ -2,9 +2,10 @@
 <!-- The rig's planar 2-link arm: shoulder driven (Faulhaber 2342L012 + 14:1 gearhead), elbow
      passive, a camera marker at each link end. This file is the one place of the arm's
      numbers: fmtej_controller.rig reads the link lengths, centres of mass, masses and izz
-     for the controller node's default arm model and the simulator's `rig` preset
-     (docs/plant.md argues them); tests/test_urdf.py checks the forward kinematics of the
-     joint chain against fmtej_controller.arm.
+     for the controller node's default arm model and the simulator's `rig` preset, and the
+     joints' damping and friction and the shoulder's effort limit for that preset's friction
+     and saturation (docs/plant.md argues them); tests/test_urdf.py checks the forward
+     kinematics of the joint chain against fmtej_controller.arm.
      The arm moves in the x-y plane of base_link; both joints turn about z; a link's x axis
      runs along it, so q = 0 is the arm stretched along x (the core's convention).
      Used by robot_state_publisher from joint_states (shoulder) and vision/joint_states (elbow). -->

@@ -10,7 +10,7 @@ import math
 
 from fmtej_controller.arm import PlanarArm
 from fmtej_controller.faulhaber import MotorModel
-from fmtej_controller.rig import rig_arm_fields
+from fmtej_controller.rig import rig_arm_fields, rig_joint_fields
 from fmtej_sim.plant import LOOP_FIELDS, PlantConfigError, PlantParams
 
 # Viscous damping of the passive elbow (N m s/rad). The paper gives none. An elbow on a pair of
@@ -67,11 +67,12 @@ PRESETS = {
         # bars of 0.25 and 0.15 kg treated as uniform rods, the rotor reflected on link 1.
         'arm': {**{k: list(v) for k, v in rig_arm_fields().items()},
                 'active': [0], 'task': ['y'], 'gravity': 0.0},
-        'viscous': [0.01, ELBOW_DAMPING],   # gearhead and bearing losses at the joint
-        'coulomb': [0.05, 0.0],             # gearhead + brush friction at the joint
-        'static': [0.06, 0.0],
+        # From the URDF's joints too: viscous (gearhead and bearing losses at the shoulder, the
+        # elbow's bearings) and kinetic Coulomb friction (gearhead and brushes), and the
+        # shoulder's torque limit.
+        **{k: list(v) for k, v in rig_joint_fields().items()},
+        'static': [0.06, 0.0],              # breakaway at the shoulder, above its Coulomb level
         'deadband': [0.01],                 # amplifier deadband at the joint
-        'torque_limit': [0.5],
         'backlash': [0.0],
         'encoder_counts': [RIG_ENCODER_COUNTS, 0.0],
         'position_noise': [0.0, math.radians(0.05)],   # elbow from the camera
