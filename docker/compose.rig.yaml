@@ -1,5 +1,5 @@
 # The rig: camera, vision, Faulhaber drive, controller and recorder on ROS 2 Jazzy, from the
-# image of docker/Dockerfile, with the rig launch file fmtej_controller rig.launch.py.
+# image of docker/Dockerfile, with the rig launch file fmtej_bringup rig.launch.py.
 # The drive comes up configured but NOT active (motor disabled); activate it by hand when the
 # arm is clear (README: On the rig). From the repository root:
 #
@@ -21,5 +21,5 @@ services:
     volumes:
       - ../results:/results
     command: >-
-      ros2 launch fmtej_controller rig.launch.py serial_port:=/dev/fmtej_drive
+      ros2 launch fmtej_bringup rig.launch.py serial_port:=/dev/fmtej_drive
       camera_source:=/dev/fmtej_camera bag_path:=/results/rig_bag

@@ -12,7 +12,8 @@ import yaml
 from fmtej_sim.camera import Camera, camera_params, MARKER_COLOURS
 from fmtej_sim.presets import build_plant, preset_dict
 from fmtej_vision.angles import arm_angles, ArmGeometry, RateEstimator, wrap_angle
-from fmtej_vision.bench_vision import CONDITIONS, run_benchmark, simulated_setup
+from fmtej_sim.bench_vision import CONDITIONS, run_benchmark, simulated_setup
+from fmtej_sim.calibrate_sim import main as calibrate_sim_main
 from fmtej_vision.calibrate import DEFAULT_TARGET, main as calibrate_main
 from fmtej_vision.calibration import (Calibration, fit_calibration, match_references,
                                       read_calibration, write_calibration)
@@ -206,7 +207,7 @@ def test_calibration_yaml_round_trip_is_a_node_parameter_file(tmp_path, setup):
 
 def test_calibrate_cli_writes_the_file_and_prints_the_error(tmp_path, capsys):
     out = tmp_path / 'c.yaml'
-    assert calibrate_main(['--render', '--camera-preset', 'rig_distorted', '-o', str(out)]) == 0
+    assert calibrate_sim_main(['--camera-preset', 'rig_distorted', '-o', str(out)]) == 0
     text = capsys.readouterr().out
     rms = float(text.split('reprojection error: RMS ')[1].split(' px')[0])
     assert rms < 0.05
@@ -215,11 +216,30 @@ def test_calibrate_cli_writes_the_file_and_prints_the_error(tmp_path, capsys):
     assert read_calibration(out).undistorts
 
 
+def test_calibrate_from_an_image_file_is_the_rendered_frames_calibration(tmp_path, capsys):
+    # The rig's command (an image file, the lens's K and D) and the simulator's (the rendered
+    # frame) run the same steps: the same homography from the same frame.
+    frame, sim, real = tmp_path / 'frame.png', tmp_path / 'sim.yaml', tmp_path / 'real.yaml'
+    assert calibrate_sim_main(['--camera-preset', 'rig_distorted', '--save-image', str(frame),
+                               '-o', str(sim)]) == 0
+    camera = simulated_setup('rig_distorted')[0]
+    assert calibrate_main(['--image', str(frame), '-o', str(real), '--camera-matrix',
+                           ' '.join(map(str, np.ravel(camera.K))), '--distortion',
+                           ' '.join(map(str, np.ravel(camera.D)))]) == 0
+    np.testing.assert_allclose(read_calibration(real).homography,
+                               read_calibration(sim).homography, rtol=1e-9)
+
+
+@pytest.mark.parametrize('main', ['image', 'sim'])
 @pytest.mark.parametrize('hue', ['500', '-1', '180', 'red'])
-def test_calibrate_cli_refuses_a_hue_outside_opencv_range_in_one_line(tmp_path, capsys, hue):
+def test_calibrate_cli_refuses_a_hue_outside_opencv_range_in_one_line(tmp_path, capsys, hue,
+                                                                      main):
     out = tmp_path / 'c.yaml'
     with pytest.raises(SystemExit) as exit_:
-        calibrate_main(['--render', '--hue', hue, '-o', str(out)])
+        if main == 'image':
+            calibrate_main(['--image', str(tmp_path / 'x.png'), '--hue', hue, '-o', str(out)])
+        else:
+            calibrate_sim_main(['--hue', hue, '-o', str(out)])
     assert exit_.value.code == 2
     err = capsys.readouterr().err
     assert '--hue' in err and 'Traceback' not in err, err

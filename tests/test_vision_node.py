@@ -173,7 +173,7 @@ def test_threshold_parameters_are_validated_live(graph):
 
 def test_camera_info_supplies_the_lens_model_for_undistortion():
     from sensor_msgs.msg import CameraInfo
-    from fmtej_vision.bench_vision import simulated_setup
+    from fmtej_sim.bench_vision import simulated_setup
 
     camera, pipeline = simulated_setup('rig_distorted', 5)
     homography = [float(v) for v in pipeline.calibration.homography.ravel()]
@@ -213,13 +213,13 @@ def test_camera_info_supplies_the_lens_model_for_undistortion():
 def test_package_config_and_a_written_calibration_load_as_parameter_files(tmp_path):
     from pathlib import Path
 
-    from fmtej_vision.calibrate import main as calibrate_main
+    from fmtej_sim.calibrate_sim import main as calibrate_sim_main
 
     config = (Path(__file__).resolve().parents[1] / 'ros2_ws/src/fmtej_vision/config/'
               'fmtej_vision.yaml')
     calibration = tmp_path / 'calibration.yaml'
-    assert calibrate_main(['--render', '--camera-preset', 'rig_distorted', '-o',
-                           str(calibration)]) == 0
+    assert calibrate_sim_main(['--camera-preset', 'rig_distorted', '-o',
+                               str(calibration)]) == 0
     context = Context()
     rclpy.init(context=context)
     try:

@@ -28,8 +28,10 @@ import yaml
 REPO = Path(__file__).resolve().parents[1]
 SRC = REPO / 'ros2_ws' / 'src'
 INSTALL = REPO / 'ros2_ws' / 'install'
-EXPECTED_PACKAGES = ('fmtej_controller', 'fmtej_sim', 'fmtej_vision')
+EXPECTED_PACKAGES = ('fmtej_bringup', 'fmtej_controller', 'fmtej_sim', 'fmtej_vision')
 PACKAGES = sorted(p.parent.name for p in SRC.glob('*/package.xml'))
+CODE_PACKAGES = [pkg for pkg in PACKAGES if (SRC / pkg / pkg / '__init__.py').is_file()]
+"""Packages with a Python package (and nodes); fmtej_bringup holds launch files only."""
 
 
 @functools.cache
@@ -98,8 +100,11 @@ def test_package_xml_is_format_3_and_matches_setup_py(pkg):
         deps = depends(root, tag)
         assert len(deps) == len(set(deps)), f'duplicate {tag} in {pkg}/package.xml'
     exec_deps = set(depends(root, 'exec_depend')) | set(depends(root, 'depend'))
-    assert {'rclpy', 'python3-numpy'} <= exec_deps
-    assert {'python3-pytest', 'python3-hypothesis'} <= set(depends(root, 'test_depend'))
+    if pkg in CODE_PACKAGES:
+        assert {'rclpy', 'python3-numpy'} <= exec_deps
+        assert {'python3-pytest', 'python3-hypothesis'} <= set(depends(root, 'test_depend'))
+    else:
+        assert {'launch', 'launch_ros'} <= exec_deps and not setup_kwargs(pkg)['packages']
 
 
 @pytest.mark.parametrize('pkg', PACKAGES)
@@ -118,7 +123,8 @@ def test_setup_py_installs_the_ament_layout(pkg):
     assert data_files['share/ament_index/resource_index/packages'] == [f'resource/{pkg}']
     assert (SRC / pkg / 'resource' / pkg).is_file()
     assert data_files[f'share/{pkg}'] == ['package.xml']
-    assert data_files[f'share/{pkg}/config'], f'{pkg} installs no config/*.yaml'
+    if pkg in CODE_PACKAGES:
+        assert data_files[f'share/{pkg}/config'], f'{pkg} installs no config/*.yaml'
     assert data_files[f'share/{pkg}/launch'], f'{pkg} installs no launch/*.launch.py'
     cfg = configparser.ConfigParser()
     cfg.read(SRC / pkg / 'setup.cfg')
@@ -179,10 +185,53 @@ def test_config_yaml_is_keyed_by_node_name(pkg, filename):
     assert installed.read_bytes() == path.read_bytes()
 
 
-@pytest.mark.parametrize('pkg', PACKAGES)
-def test_every_package_has_config_and_launch(pkg):
+@pytest.mark.parametrize('pkg', CODE_PACKAGES)
+def test_every_node_package_has_config_and_launch(pkg):
     assert (pkg, f'{pkg}.yaml') in CONFIGS
     assert (pkg, f'{pkg}.launch.py') in LAUNCHES
+
+
+def internal_uses(pkg):
+    """{other fmtej package: why} that ``pkg`` uses: Python imports anywhere in its modules
+    (lazy ones too) and the packages of the nodes its launch files start."""
+    uses = {}
+    for path in sorted((SRC / pkg).rglob('*.py')):
+        for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import) else
+                     [node.module] if isinstance(node, ast.ImportFrom) and node.module else [])
+            for name in names:
+                top = name.split('.')[0]
+                if top.startswith('fmtej_') and top != pkg:
+                    uses.setdefault(top, f'{path.relative_to(SRC)} imports {name}')
+            if isinstance(node, ast.Call) and getattr(node.func, 'id', None) in (
+                    'Node', 'LifecycleNode', 'FindPackageShare'):
+                values = [k.value for k in node.keywords if k.arg == 'package'] + node.args[:1]
+                for value in values:
+                    if (isinstance(value, ast.Constant) and str(value.value).startswith('fmtej_')
+                            and value.value != pkg):
+                        uses.setdefault(value.value, f'{path.relative_to(SRC)} starts or reads '
+                                        f'{value.value}')
+    return uses
+
+
+def test_package_dependencies_are_declared_and_point_one_way():
+    """Every package's use of another (an import, a node its launch file starts) is declared
+    in its package.xml, and the declared graph has no cycle: colcon can order the build and
+    the rig's packages need neither the simulator nor the launch package (issue #14)."""
+    import networkx as nx
+    graph = nx.DiGraph()
+    for pkg in PACKAGES:
+        graph.add_node(pkg)
+        root = package_xml(pkg)
+        declared = {d for d in depends(root, 'exec_depend') + depends(root, 'depend')
+                    if d.startswith('fmtej_')}
+        for other, why in internal_uses(pkg).items():
+            assert other in declared, f'{pkg} uses {other} undeclared: {why}'
+        graph.add_edges_from((pkg, other) for other in declared)
+    assert nx.is_directed_acyclic_graph(graph), list(nx.simple_cycles(graph))
+    # The rig's node packages do not pull in the simulator.
+    for pkg in ('fmtej_controller', 'fmtej_vision'):
+        assert 'fmtej_sim' not in nx.descendants(graph, pkg), pkg
 
 
 @pytest.mark.parametrize('pkg, filename', LAUNCHES)

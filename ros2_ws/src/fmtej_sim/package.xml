@@ -13,6 +13,7 @@
   <license>Apache-2.0</license>
 
   <exec_depend>fmtej_controller</exec_depend>
+  <exec_depend>fmtej_vision</exec_depend>
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>python3-serial</exec_depend>

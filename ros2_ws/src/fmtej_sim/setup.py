@@ -36,6 +36,8 @@ setup(
             'fmtej-bench-drive = fmtej_sim.bench_drive:main',
             'fmtej-study-drive = fmtej_sim.drive_study:main',
             'fmtej-study-loop = fmtej_sim.loop_study:main',
+            'fmtej-bench-vision = fmtej_sim.bench_vision:main',
+            'fmtej-calibrate-sim = fmtej_sim.calibrate_sim:main',
         ],
     },
 )

@@ -12,9 +12,9 @@
   <license>Apache-2.0</license>
 
   <exec_depend>fmtej_controller</exec_depend>
-  <!-- The benchmark and the calibration CLI's render mode draw frames with fmtej_sim's
-       camera; the node itself does not import it. -->
-  <exec_depend>fmtej_sim</exec_depend>
+  <!-- Nothing of fmtej_sim: the benchmark and the calibration of a rendered frame live
+       there (fmtej-bench-vision, fmtej-calibrate-sim), so the rig's vision needs no
+       simulator. -->
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>

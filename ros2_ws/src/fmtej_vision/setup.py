@@ -26,7 +26,6 @@ setup(
         'console_scripts': [
             'vision_node = fmtej_vision.vision_node:main',
             'fmtej-calibrate = fmtej_vision.calibrate:main',
-            'fmtej-bench-vision = fmtej_vision.bench_vision:main',
             'camera_node = fmtej_vision.camera_node:main',
         ],
     },

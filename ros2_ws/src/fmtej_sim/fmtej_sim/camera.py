@@ -440,7 +440,7 @@ class Camera:
 
     def render_points(self, points_xy, colour=MARKER_COLOURS['tip']):
         """A frame of reference markers (a calibration target) at work-plane points (N, 2) m,
-        all of one BGR colour, no arm: what ``fmtej-calibrate --render`` calibrates from."""
+        all of one BGR colour, no arm: what ``fmtej-calibrate-sim`` calibrates from."""
         pts = np.asarray(points_xy, dtype=float).reshape(1, -1, 2)
         img = self._background.copy()
         self._draw_markers(img, pts, [colour] * pts.shape[1])

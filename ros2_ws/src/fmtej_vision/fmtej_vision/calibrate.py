@@ -1,22 +1,21 @@
 """fmtej-calibrate: the planar calibration YAML from one image of reference markers.
 
     fmtej-calibrate --image target.png --points-file target.yaml -o calibration.yaml
-    fmtej-calibrate --render -o calibration.yaml        (a frame of the simulated rig camera)
 
 The reference markers are discs of one colour (``--hue``, OpenCV 0..179; red by default) at
 known work-plane positions in the arm's base frame (m): 5 to 7 of them in an asymmetric layout,
 which pixel shows which reference is then found by the least reprojection error (see
 :func:`fmtej_vision.calibration.match_references`). ``--points-file`` is YAML with
-``points: [[x, y], ...]``. With ``--camera-matrix`` and ``--distortion`` (or ``--render`` of a
-distorted preset) the pixels are undistorted before the homography is fitted.
+``points: [[x, y], ...]``. With ``--camera-matrix`` and ``--distortion`` the pixels are
+undistorted before the homography is fitted.
 
 The output is a parameter file of the vision node (``--params-file``). Prints the RMS and
-maximum reprojection error in pixels, and with ``--render`` the mapping's error against the
-camera's true geometry over the reachable disc (mm).
+maximum reprojection error in pixels. ``fmtej-calibrate-sim`` (fmtej_sim) runs the same steps
+on a frame of the simulated rig camera and also prints the mapping's error against the
+camera's true geometry; this package does not depend on the simulator.
 """
 
 import argparse
-import math
 import sys
 
 import cv2
@@ -40,14 +39,6 @@ def _numbers(text, count, name):
     return values
 
 
-def _render(preset, points, seed):
-    from fmtej_sim.camera import Camera, camera_params
-    from fmtej_sim.presets import build_plant, preset_dict
-
-    camera = Camera(camera_params(preset, seed=seed), build_plant(preset_dict('rig')).arm)
-    return camera, camera.render_points(points)
-
-
 def _hue(text):
     """An OpenCV hue in [0, 180) (half degrees), for argparse."""
     try:
@@ -60,22 +51,46 @@ def _hue(text):
     return value
 
 
-def main(argv=None):
-    ap = argparse.ArgumentParser(prog='fmtej-calibrate', description=__doc__.split('\n')[0])
-    src = ap.add_mutually_exclusive_group(required=True)
-    src.add_argument('--image', help='image file (png, jpg) of the reference markers')
-    src.add_argument('--render', action='store_true',
-                     help='calibrate from a frame of the simulated camera (fmtej_sim)')
+def common_arguments(ap):
+    """The options of every calibration command: the target, the hue, the output."""
     ap.add_argument('--points-file', help='YAML with points: [[x, y], ...] in m (default: the '
                     'built-in 6-marker target)')
     ap.add_argument('--hue', type=_hue, default=0.0,
                     help='reference marker hue (OpenCV hue units, 0 <= hue < 180)')
+    ap.add_argument('-o', '--output', required=True, help='calibration YAML to write')
+
+
+def target_points(points_file):
+    """The reference markers' work-plane positions (m): the file's, or :data:`DEFAULT_TARGET`."""
+    if not points_file:
+        return np.array(DEFAULT_TARGET)
+    with open(points_file) as f:
+        return np.asarray(yaml.safe_load(f)['points'], dtype=float).reshape(-1, 2)
+
+
+def calibrate_image(image, points, hue, camera_matrix=None, distortion=None, log=print):
+    """The calibration of one BGR image of the markers at ``points`` (m); prints the
+    reprojection errors and returns the :class:`fmtej_vision.calibration.Calibration`."""
+    blobs = find_blobs(image, hue, DetectorConfig())
+    pixels = np.array([[b.u, b.v] for b in blobs]).reshape(-1, 2)
+    calib, order = match_references(pixels, points, camera_matrix=camera_matrix,
+                                    distortion=distortion, width=image.shape[1],
+                                    height=image.shape[0])
+    errors = reprojection_errors(calib, pixels[order], points)
+    log(f'fmtej-calibrate: {len(points)} reference markers, image '
+        f'{image.shape[1]}x{image.shape[0]}')
+    log(f'reprojection error: RMS {calib.reprojection_error_px:.4f} px, max '
+        f'{errors.max():.4f} px')
+    return calib
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog='fmtej-calibrate', description=__doc__.split('\n')[0])
+    ap.add_argument('--image', required=True,
+                    help='image file (png, jpg) of the reference markers')
+    common_arguments(ap)
     ap.add_argument('--camera-matrix', help='K, 9 numbers row-major (px), to undistort')
     ap.add_argument('--distortion', help='OpenCV k1 k2 p1 p2 k3, to undistort')
-    ap.add_argument('--camera-preset', default='rig', help='fmtej_sim camera preset (--render)')
-    ap.add_argument('--seed', type=int, default=0, help='noise seed of the rendered frame')
-    ap.add_argument('-o', '--output', required=True, help='calibration YAML to write')
-    ap.add_argument('--save-image', help='also write the image used (with --render)')
     args = ap.parse_args(argv)
     try:
         return _run(args)
@@ -85,46 +100,16 @@ def main(argv=None):
 
 
 def _run(args):
-    points = np.array(DEFAULT_TARGET)
-    if args.points_file:
-        with open(args.points_file) as f:
-            points = np.asarray(yaml.safe_load(f)['points'], dtype=float).reshape(-1, 2)
+    points = target_points(args.points_file)
     K = (np.array(_numbers(args.camera_matrix, 9, '--camera-matrix')).reshape(3, 3)
          if args.camera_matrix else None)
     D = np.array(_numbers(args.distortion, 5, '--distortion')) if args.distortion else None
-    camera = None
-    if args.render:
-        camera, image = _render(args.camera_preset, points, args.seed)
-        if K is None and D is None:
-            K, D = camera.K, camera.D
-        if args.save_image:
-            cv2.imwrite(args.save_image, image)
-    else:
-        image = cv2.imread(args.image, cv2.IMREAD_COLOR)
-        if image is None:
-            raise VisionError(f'cannot read {args.image} as an image')
-    blobs = find_blobs(image, args.hue, DetectorConfig())
-    pixels = np.array([[b.u, b.v] for b in blobs]).reshape(-1, 2)
-    calib, order = match_references(pixels, points, camera_matrix=K, distortion=D,
-                                    width=image.shape[1], height=image.shape[0])
-    errors = reprojection_errors(calib, pixels[order], points)
-    print(f'fmtej-calibrate: {len(points)} reference markers, image '
-          f'{image.shape[1]}x{image.shape[0]}')
-    print(f'reprojection error: RMS {calib.reprojection_error_px:.4f} px, max '
-          f'{errors.max():.4f} px')
-    source = f'a rendered frame ({args.camera_preset})' if args.render else args.image
-    comment = f'fmtej-calibrate from {source}, {len(points)} reference markers'
-    if camera is not None:
-        # The fitted mapping against the true one over the reachable disc.
-        rng = np.random.default_rng(1)
-        r = 0.8 * np.sqrt(rng.uniform(0, 1, 2000))
-        a = rng.uniform(-math.pi, math.pi, 2000)
-        truth = np.column_stack([r * np.cos(a), r * np.sin(a)])
-        mapped = calib.pixel_to_plane(camera.project(truth))
-        err = np.linalg.norm(mapped - truth, axis=1) * 1e3
-        print(f'mapping error over the reachable disc (0.8 m): RMS '
-              f'{np.sqrt(np.mean(err ** 2)):.3f} mm, max {err.max():.3f} mm')
-    write_calibration(args.output, calib, comment)
+    image = cv2.imread(args.image, cv2.IMREAD_COLOR)
+    if image is None:
+        raise VisionError(f'cannot read {args.image} as an image')
+    calib = calibrate_image(image, points, args.hue, K, D)
+    write_calibration(args.output, calib,
+                      f'fmtej-calibrate from {args.image}, {len(points)} reference markers')
     print(f'wrote {args.output}')
     return 0
 

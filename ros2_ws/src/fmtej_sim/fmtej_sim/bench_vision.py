@@ -6,7 +6,7 @@ Renders frames of the simulated rig camera (fmtej_sim.camera, 640x480) at random
 over the workspace (shoulder over the full turn, elbow within +-``--elbow-limit``) and random
 rates up to ``--max-rate`` (motion blur over the exposure), with sensor noise, defocus blur and
 lighting changes (per-frame gain jitter, a left-right gradient); calibrates from a rendered
-target frame with fmtej-calibrate's procedure; then runs detection + angles on every frame
+target frame with fmtej-calibrate-sim's procedure; then runs detection + angles on every frame
 and prints the shoulder and elbow RMS / max error (deg), the detection rate with the refusals
 by reason, and the processing time per frame (one process; OpenCV's own threads as set by
 ``--threads``).
@@ -20,10 +20,9 @@ import time
 import cv2
 import numpy as np
 
+from fmtej_sim.calibrate_sim import rig_camera
 from fmtej_vision.angles import ArmGeometry, wrap_angle
-from fmtej_vision.calibrate import DEFAULT_TARGET
-from fmtej_vision.calibration import match_references
-from fmtej_vision.detection import DetectorConfig, find_blobs
+from fmtej_vision.calibrate import calibrate_image, DEFAULT_TARGET
 from fmtej_vision.errors import FrameRejected
 from fmtej_vision.pipeline import VisionPipeline
 
@@ -34,19 +33,11 @@ CONDITIONS = dict(noise_sigma=2.0, blur_sigma_px=0.7, motion_blur=True, gain_jit
 
 def simulated_setup(preset='rig', seed=0, **changes):
     """(camera, pipeline): a simulated camera and a pipeline calibrated from its target frame
-    (the same steps as ``fmtej-calibrate --render``)."""
-    from fmtej_sim.camera import Camera, camera_params
-    from fmtej_sim.presets import build_plant, preset_dict
-
-    arm = build_plant(preset_dict('rig')).arm
-    camera = Camera(camera_params(preset, seed=seed, **changes), arm)
-    target = camera.render_points(DEFAULT_TARGET)
-    blobs = find_blobs(target, 0.0, DetectorConfig())
-    pixels = np.array([[b.u, b.v] for b in blobs]).reshape(-1, 2)
-    calib, _ = match_references(pixels, DEFAULT_TARGET, camera_matrix=camera.K,
-                                distortion=camera.D, width=camera.params.width,
-                                height=camera.params.height)
-    return camera, VisionPipeline(calib, ArmGeometry(arm.lengths))
+    (the same steps as ``fmtej-calibrate-sim``)."""
+    camera = rig_camera(preset, seed, **changes)
+    calib = calibrate_image(camera.render_points(DEFAULT_TARGET), np.array(DEFAULT_TARGET), 0.0,
+                            camera.K, camera.D, log=lambda _line: None)
+    return camera, VisionPipeline(calib, ArmGeometry(camera.lengths))
 
 
 def run_benchmark(frames=2000, preset='rig', seed=0, elbow_limit=3.0, max_rate=3.0,

@@ -1,0 +1,23 @@
+import os
+from glob import glob
+
+from setuptools import setup
+
+package_name = 'fmtej_bringup'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=[],
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        (os.path.join('share', package_name, 'launch'), glob('launch/*.launch.py')),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='fmtej developers',
+    maintainer_email='fmtej@example.org',
+    description='Launch files that start the fmtej nodes of several packages (the rig).',
+    license='Apache-2.0',
+)
