@@ -214,7 +214,8 @@ RUNS = 2
 
 @pytest.fixture(scope='module')
 def direct_loop():
-    return [_direct_run() for _ in range(RUNS)]
+    """RUNS runs of the direct loop, a stalled one replaced once (:func:`_steady_runs`)."""
+    return _steady_runs(_direct_run, 'direct')
 
 
 def _retries(status):
@@ -246,14 +247,22 @@ def hil_loop(tmp_path_factory):
     of its line is tested in test_faulhaber.py (the 'stall' fault) and test_drive_node.py; a
     drive that keeps its last output while its own process stalls is issue #15's (serial I/O
     off the executor)."""
+    return _steady_runs(lambda: _hil_run(str(tmp_path_factory.mktemp('hil') / 'mcdc')), 'HIL')
+
+
+def _steady_runs(make, label):
+    """RUNS runs of ``make()`` ((series, status, ..., logs)); one in which the drive retried
+    or the loop stalled for HIL_STALL_S is reported and replaced by one more run, once. The
+    direct loop is held to the same rule: its plant and controller stall as the HIL loop's
+    processes do (a fresh clone's CI run had a direct run chatter at 0.158 N m after one)."""
     runs, replaced = [], 0
     while len(runs) < RUNS:
-        run = _hil_run(str(tmp_path_factory.mktemp('hil') / 'mcdc'))
+        run = make()
         stall = _longest_stall(run[0])
         if (_retries(run[1]) or stall > HIL_STALL_S) and not replaced:
             replaced += 1
-            print(f'HIL run replaced: {_retries(run[1])} reply timeout(s), longest gap '
-                  f'between law steps {stall:.3f} s; its logs:\n{run[3]}')
+            print(f'{label} run replaced: {_retries(run[1])} reply timeout(s), longest gap '
+                  f'between law steps {stall:.3f} s; its logs:\n{run[-1]}')
             continue
         runs.append(run)
     return runs
@@ -304,7 +313,8 @@ def test_hil_loop_matches_the_direct_loop(direct_loop, hil_loop):
                 f'{np.median(rates) if rates else float("nan"):.1f} Hz, mean round trip '
                 f'{np.nanmedian(rtts) if rtts else float("nan"):.3f} ms (max {rtt_max:.1f} ms, '
                 f'{retries} retries; emulator late by {late:.1f} ms at most; longest gap '
-                f'between law steps {_longest_stall(series) * 1e3:.0f} ms); actuation delay '
+                f'between law steps {_longest_stall(series) * 1e3:.0f} ms, direct '
+                f'{_longest_stall(direct) * 1e3:.0f} ms); actuation delay '
                 f'(sample to command, median / worst p90): HIL {delay_hil[0]:.2f} / '
                 f'{delay_hil[1]:.2f} ms, direct {delay_direct[0]:.2f} / {delay_direct[1]:.2f} ms')
         print(line + ('; nodes under SCHED_FIFO 10' if RT_PREFIX else

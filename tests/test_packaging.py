@@ -15,6 +15,8 @@ import xml.etree.ElementTree as ET
 
 import pytest
 
+from launched import launched_packages
+
 REPO = Path(__file__).resolve().parents[1]
 SRC = REPO / 'ros2_ws' / 'src'
 PACKAGES = sorted(p.parent.name for p in SRC.glob('*/package.xml'))
@@ -74,7 +76,8 @@ def test_every_import_is_declared_for_rosdep(pkg):
 
 @pytest.mark.parametrize('pkg', PACKAGES)
 def test_every_declared_dependency_is_used(pkg):
-    used = {ROSDEP_KEYS.get(m, m) for m in imports(pkg)}
+    # Used: imported, or started or read by a launch file (the bringup package's only use).
+    used = {ROSDEP_KEYS.get(m, m) for m in imports(pkg)} | set(launched_packages(SRC / pkg))
     unused = declared(pkg, 'exec_depend') - used - set(INDIRECT)
     assert not unused, f'{pkg}/package.xml declares {sorted(unused)}, imported nowhere'
 

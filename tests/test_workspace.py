@@ -25,6 +25,8 @@ import pytest
 import setuptools
 import yaml
 
+from launched import launched_packages
+
 REPO = Path(__file__).resolve().parents[1]
 SRC = REPO / 'ros2_ws' / 'src'
 INSTALL = REPO / 'ros2_ws' / 'install'
@@ -203,14 +205,9 @@ def internal_uses(pkg):
                 top = name.split('.')[0]
                 if top.startswith('fmtej_') and top != pkg:
                     uses.setdefault(top, f'{path.relative_to(SRC)} imports {name}')
-            if isinstance(node, ast.Call) and getattr(node.func, 'id', None) in (
-                    'Node', 'LifecycleNode', 'FindPackageShare'):
-                values = [k.value for k in node.keywords if k.arg == 'package'] + node.args[:1]
-                for value in values:
-                    if (isinstance(value, ast.Constant) and str(value.value).startswith('fmtej_')
-                            and value.value != pkg):
-                        uses.setdefault(value.value, f'{path.relative_to(SRC)} starts or reads '
-                                        f'{value.value}')
+    for other, why in launched_packages(SRC / pkg).items():
+        if other.startswith('fmtej_') and other != pkg:
+            uses.setdefault(other, why)
     return uses
 
 
