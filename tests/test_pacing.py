@@ -3,7 +3,7 @@
 import pytest
 
 from clocks import ManualClock
-from fmtej_sim.pacing import WallClockSteps
+from fmtej_sim.pacing import MAX_CATCH_UP_S, WallClockSteps
 
 
 def test_a_timer_at_its_rate_takes_one_step_per_callback():
@@ -28,14 +28,25 @@ def test_a_slow_timer_is_caught_up_so_plant_time_follows_the_wall_clock():
         clock.t += 1.0 / 820
     elapsed = clock.t - start
     assert abs(pace.steps * 0.001 - elapsed) <= 0.001 + 1e-9
-    # A callback 0.3 s late owes 300 steps: the lag is reported, nothing is dropped.
+    # A callback 15 ms late owes 15 steps: the lag is made up and reported, nothing dropped.
     pace.take_worst_lag_s()
-    clock.t += 0.3
+    clock.t += 0.015
     owed = pace.due()
-    assert owed == pytest.approx(300, abs=2)
-    assert pace.take_worst_lag_s() == pytest.approx(0.3, abs=0.003)
+    assert owed == pytest.approx(15, abs=2)
+    assert pace.take_worst_lag_s() == pytest.approx(0.015, abs=0.003)
     assert pace.dropped_s == 0.0
     assert abs(pace.steps * 0.001 - (clock.t - start)) <= 0.002
+
+
+def test_a_stall_is_not_run_open_loop_in_one_burst():
+    # A 0.3 s stall would be 300 steps with the command of before the stall: only
+    # MAX_CATCH_UP_S of it is made up, the arm pauses for the rest (counted).
+    clock = ManualClock(100.0)
+    pace = WallClockSteps(0.001, clock=clock)
+    pace.due()
+    clock.t += 0.3
+    assert pace.due() == int(MAX_CATCH_UP_S / 0.001 + 1e-9) == 20
+    assert pace.dropped_s == pytest.approx(0.3 - MAX_CATCH_UP_S, abs=0.0015)
 
 
 def test_an_early_callback_takes_no_step_and_a_long_stall_is_dropped_not_burst():

@@ -10,10 +10,23 @@ samples on the wall clock. To the controller that arm had 1.2-1.5 times the iner
 loop's torque std reached 0.26-0.27 N m in 2 of 4. :class:`WallClockSteps` says how many steps
 of ``dt`` are due at each callback, so plant time stays within one step of the wall clock's
 elapsed time.
+
+Only a short lag is made up, ``MAX_CATCH_UP_S``: a callback that owes more steps takes them in
+one burst, all with the command that stood before the stall (the controller cannot answer
+inside the burst), so a stall of the simulation became an interval of the simulated arm run
+open loop, which the real arm never has (it does not stall; only the simulation does). With
+the earlier 0.5 s a fresh clone's CI run and a run beside a CPU load each had a direct run of
+tests/test_hil.py lose the task (2.6 and 208 mm, 0.16 and 0.31 N m of chatter, 17-18 law steps
+more than the samples of 20 s: the burst's). Beyond it the arm pauses, as a stalled picture
+would, and the time is counted in :attr:`WallClockSteps.dropped_s`.
 """
 
 import math
 import time
+
+MAX_CATCH_UP_S = 0.02
+"""The longest lag (s) made up in one callback: a few periods of the 1 kHz plant beyond the
+timer's ordinary lateness, within the drive's 10 ms cycle."""
 
 
 class WallClockSteps:
@@ -29,7 +42,7 @@ class WallClockSteps:
     :param clock: the wall clock (s), monotonic.
     """
 
-    def __init__(self, dt, max_catch_up_s=0.5, clock=time.monotonic):
+    def __init__(self, dt, max_catch_up_s=MAX_CATCH_UP_S, clock=time.monotonic):
         if not (math.isfinite(dt) and dt > 0.0):
             raise ValueError(f'dt must be a positive number of seconds, got {dt!r}')
         if not (math.isfinite(max_catch_up_s) and max_catch_up_s >= dt):
