@@ -84,6 +84,12 @@ def test_expected_packages_present():
     assert set(EXPECTED_PACKAGES) <= set(PACKAGES)
 
 
+def test_the_license_the_packages_declare_is_in_the_repository():
+    text = (REPO / 'LICENSE').read_text()
+    assert 'Apache License' in text and 'Version 2.0, January 2004' in text
+    assert {package_xml(pkg).findtext('license') for pkg in PACKAGES} == {'Apache-2.0'}
+
+
 @pytest.mark.parametrize('pkg', PACKAGES)
 def test_package_xml_is_format_3_and_matches_setup_py(pkg):
     root = package_xml(pkg)
