@@ -9,10 +9,11 @@ command and the step's state out. It steps on its timer
 simulated plant's ticks (``lockstep``). It commands zero torque, and says why on
 ``/diagnostics``, whenever it is disabled, a measurement is missing, stale or not finite, or a
 sample is refused (its stamp not newer than the last, jumped beyond the stale timeout, or
-frozen): at once, then every ``HOLD_REPEAT_S`` (20 ms) while that lasts. Measurements beyond
-``max_input_rate_hz`` per topic (a flood) are dropped on arrival, counted and reported on
-``/diagnostics`` (:class:`fmtej_controller.sampling.InputGuard`), so the control step and the
-watchdog keep running.
+frozen): at once, then every :data:`fmtej_controller.supervisor.HOLD_REPEAT_S` (20 ms) while
+that lasts. Measurements beyond ``max_input_rate_hz`` per topic (a flood) are dropped on
+arrival, counted and reported on ``/diagnostics``
+(:class:`fmtej_controller.sampling.InputGuard`), so the control step and the watchdog keep
+running.
 
 Topics (relative names): subscribes ``joint_states`` (the shoulder, from the drive or the
 plant), ``vision/joint_states`` (the elbow) and in lockstep ``sim/lockstep``; publishes
@@ -46,8 +47,7 @@ from fmtej_controller.registry import build_controller, CONTROLLER_NAMES, contro
 from fmtej_controller.rig import rig_arm_fields
 from fmtej_controller.sampling import (InputGuard, ns_to_time,  # noqa: F401
                                        SampledController, stamp_to_ns, step_dt)
-from fmtej_controller.supervisor import (HOLD_REPEAT_S,  # noqa: F401
-                                         ReferenceSource, Supervisor, TimingStats)
+from fmtej_controller.supervisor import ReferenceSource, Supervisor, TimingStats
 from fmtej_controller.trajectories import PAPER_TRAJECTORIES
 
 JOINT_NAMES = ('shoulder', 'elbow')
