@@ -23,7 +23,7 @@ def make(trajectory='case2', lockstep=False):
     law = TaskSpaceController(ARM, law_config('fmtej', dt=0.001))
     sampled = SampledController(law, 0.001)
     ref = ReferenceSource(PAPER_TRAJECTORIES[trajectory]() if trajectory else None, ARM)
-    sup = Supervisor(sampled, ref, ('shoulder', 'elbow'), clock, steady, STALE,
+    sup = Supervisor(sampled, ref, ('shoulder', 'elbow'), clock, steady, STALE, 10.0,
                      lockstep=lockstep)
     return sup, clock, steady
 
@@ -146,7 +146,7 @@ def test_unknown_joint_names_are_kept_but_not_fed_to_the_law():
     result = sup.tick(100.0)
     assert 'gripper' in sup.samples and result.zero and 'no shoulder measurement' in sup.status
     with pytest.raises(ValueError, match='distinct'):
-        Supervisor(sup.sampled, sup.reference, ('a', 'a'), clock, clock, STALE)
+        Supervisor(sup.sampled, sup.reference, ('a', 'a'), clock, clock, STALE, 10.0)
 
 
 def test_timing_figures_are_the_percentiles_of_what_was_recorded():

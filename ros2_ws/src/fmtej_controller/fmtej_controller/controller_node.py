@@ -223,8 +223,8 @@ class ControllerNode(Node):
         self._sup = Supervisor(self._sampled, reference, tuple(gp('joint_names').value),
                                clock=self._now, steady=time.monotonic,
                                stale_timeout=gp('stale_timeout_s').value,
+                               setpoint_rate=gp('setpoint_rate').value,
                                lockstep=self._lockstep)
-        self._sup.setpoint_rate = gp('setpoint_rate').value
         # Live parameter changes from here on (every parameter is declared by now).
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)

@@ -55,20 +55,28 @@ def _floats(element, attribute, where, count=None):
     return values
 
 
-def arm_fields_from_urdf(text: str) -> dict[str, tuple[float, ...]]:
-    """{lengths, com, masses, inertias} of :class:`fmtej_controller.arm.PlanarArm` from the
-    text of the arm's URDF; a :class:`UrdfError` naming what is missing or not planar."""
+def _chain_elements(text):
+    """({name: joint element}, {name: link element}) of a URDF's text, every joint and link
+    of :data:`CHAIN` present; a :class:`UrdfError` for bad XML or a missing one."""
     try:
         root = ET.fromstring(text)
     except ET.ParseError as exc:
         raise UrdfError(f'not valid XML: {exc}') from None
     joints = {j.get('name'): j for j in root.findall('joint')}
     links = {k.get('name'): k for k in root.findall('link')}
-    out: dict[str, list[float]] = {'lengths': [], 'com': [], 'masses': [], 'inertias': []}
     for joint, link, nxt in CHAIN:
         for name, table in ((joint, joints), (nxt, joints), (link, links)):
             if name not in table:
                 raise UrdfError(f'no {name!r} in the URDF')
+    return joints, links
+
+
+def arm_fields_from_urdf(text: str) -> dict[str, tuple[float, ...]]:
+    """{lengths, com, masses, inertias} of :class:`fmtej_controller.arm.PlanarArm` from the
+    text of the arm's URDF; a :class:`UrdfError` naming what is missing or not planar."""
+    joints, links = _chain_elements(text)
+    out: dict[str, list[float]] = {'lengths': [], 'com': [], 'masses': [], 'inertias': []}
+    for joint, link, nxt in CHAIN:
         parent = joints[nxt].find('parent')
         if parent is None or parent.get('link') != link:
             raise UrdfError(f'joint {nxt!r} must hang from {link!r}')
@@ -95,8 +103,7 @@ def joint_fields_from_urdf(text: str) -> dict[str, tuple[float, ...]]:
     """{viscous, coulomb} per joint (N m s/rad, N m) from the joints' ``<dynamics damping
     friction>`` and {torque_limit} of the driven joint (N m) from its ``<limit effort>``: the
     simulator's friction and saturation of the rig (its ``rig`` preset)."""
-    root = ET.fromstring(text)
-    joints = {j.get('name'): j for j in root.findall('joint')}
+    joints, _ = _chain_elements(text)
     viscous, coulomb = [], []
     for joint, _, _ in CHAIN:
         dynamics = joints[joint].find('dynamics')
@@ -108,13 +115,19 @@ def joint_fields_from_urdf(text: str) -> dict[str, tuple[float, ...]]:
 
 
 @functools.lru_cache(maxsize=1)
+def _rig_urdf() -> str:
+    """The text of :func:`urdf_path`'s URDF, read once."""
+    return urdf_path().read_text(encoding='utf-8')
+
+
+@functools.lru_cache(maxsize=1)
 def rig_joint_fields() -> dict[str, tuple[float, ...]]:
     """The rig's joint friction and torque limit of :func:`urdf_path`'s URDF
     (:func:`joint_fields_from_urdf`)."""
-    return joint_fields_from_urdf(urdf_path().read_text(encoding='utf-8'))
+    return joint_fields_from_urdf(_rig_urdf())
 
 
 @functools.lru_cache(maxsize=1)
 def rig_arm_fields() -> dict[str, tuple[float, ...]]:
     """The rig's arm of :func:`urdf_path`'s URDF (:func:`arm_fields_from_urdf`)."""
-    return arm_fields_from_urdf(urdf_path().read_text(encoding='utf-8'))
+    return arm_fields_from_urdf(_rig_urdf())

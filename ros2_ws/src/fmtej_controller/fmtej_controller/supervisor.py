@@ -124,13 +124,15 @@ class Supervisor:
     :param joint_names: the arm model's joints in order (the names in the joint messages).
     :param clock: the node's clock (s); ``steady`` a monotonic clock (s).
     :param stale_timeout: a sample older than this (node time, s) holds; see the module.
+    :param setpoint_rate: the rate (1/s) of eq. (29) by which the reference moves to a target
+        that came before the first measurement (with setpoints).
     :param lockstep: every tick is answered (a hold's zero goes with each).
     :param hold_repeat_s: the repetition of a hold's zero (steady s).
     """
 
     def __init__(self, sampled: Any, reference: ReferenceSource, joint_names: tuple[str, ...],
                  clock: Callable[[], float], steady: Callable[[], float],
-                 stale_timeout: float, lockstep: bool = False,
+                 stale_timeout: float, setpoint_rate: float, lockstep: bool = False,
                  hold_repeat_s: float = HOLD_REPEAT_S):
         self.sampled = sampled
         self.reference = reference
@@ -142,7 +144,7 @@ class Supervisor:
         self.stale_timeout = stale_timeout
         self.lockstep = lockstep
         self.hold_repeat_s = hold_repeat_s
-        self.setpoint_rate = 10.0
+        self.setpoint_rate = setpoint_rate
         self.enabled = True
         self.status = 'starting'
         # name -> (position, velocity, receive time s, stamp s, stamp ns)

@@ -29,8 +29,7 @@ from fmtej_controller.sampling import at_stamp_resolution, SampledController
 from fmtej_sim.loop import SensorLoop
 from fmtej_sim.plant import Plant, PlantDiverged
 from fmtej_sim.presets import loop_names
-from fmtej_sim.scenario import (apply_override, builtin_names, controller_names, load_scenario,
-                                parse, ScenarioError)
+from fmtej_sim.scenario import apply_override, builtin_names, load_scenario, parse, ScenarioError
 
 
 def _suffixes(names, count):
@@ -356,16 +355,15 @@ def main(argv=None):
         if args.seed is not None:
             scenario['seed'] = args.seed
         if args.controllers:
-            scenario['controllers'] = list(controller_names(args.controllers))
+            scenario['controllers'] = args.controllers      # parse expands 'all'
         parsed = parse(scenario)
-        prepare_out(args.out)
+        print(f"scenario {parsed.name}, plant {parsed.plant_label}, {parsed.duration:g} s -> "
+              f"{args.out}")
+        # Refuses a bad --out (prepare_out) before it simulates anything.
+        run_scenario(parsed, parsed.controllers, args.out, plots=not args.no_plots)
     except ScenarioError as exc:
         print(f'fmtej-experiment: {exc}', file=sys.stderr)
         return 2
-    print(f"scenario {parsed.name}, plant {parsed.plant_label}, {parsed.duration:g} s -> "
-          f"{args.out}")
-    try:
-        run_scenario(parsed, parsed.controllers, args.out, plots=not args.no_plots)
     except PlantDiverged as exc:
         print(f'fmtej-experiment: {exc}', file=sys.stderr)
         return 3

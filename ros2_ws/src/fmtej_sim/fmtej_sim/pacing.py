@@ -78,6 +78,12 @@ class WallClockSteps:
             return 0.0
         return self._anchor + (self.steps + 1) * self.dt - self._clock()
 
+    def diagnostics(self):
+        """{behind_real_time_max_ms, dropped_real_time_s} for a node's /diagnostics: the worst
+        lag since the last call (:meth:`take_worst_lag_s`) and the plant time dropped so far."""
+        return {'behind_real_time_max_ms': 1e3 * self.take_worst_lag_s(),
+                'dropped_real_time_s': self.dropped_s}
+
     def take_worst_lag_s(self):
         """How far (s) the plant was behind the wall clock at worst since the last call: the
         steps one callback owed beyond the one it is for."""

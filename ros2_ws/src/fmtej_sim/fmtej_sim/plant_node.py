@@ -238,8 +238,7 @@ class PlantNode(Node):
         values = {'steps': self._steps, 'commands': self._commands_received,
                   **delay_summary(self._actuation.take())}
         if self._pace is not None:
-            values.update(behind_real_time_max_ms=1e3 * self._pace.take_worst_lag_s(),
-                          dropped_real_time_s=self._pace.dropped_s)
+            values.update(self._pace.diagnostics())
         if self._lockstep:
             values.update(lockstep_ticks=self._ticks, lockstep_answers=self._answers,
                           lockstep_timeouts=self._timeouts)

@@ -160,8 +160,7 @@ class RigEmulatorNode(Node):
             {'requests': self._emulator.requests,
              'max_lateness_ms': 1e3 * self._emulator.max_lateness,
              'steps': self._pace.steps,
-             'behind_real_time_max_ms': 1e3 * self._pace.take_worst_lag_s(),
-             'dropped_real_time_s': self._pace.dropped_s,
+             **self._pace.diagnostics(),
              **delay_summary(self._drive.actuation.take())}))
 
     def destroy_node(self):

@@ -344,11 +344,6 @@ class Scenario:
     source: Mapping[str, Any]
 
     @property
-    def steps(self) -> int:
-        """Control ticks of the run: round(duration / control_period)."""
-        return int(round(self.duration / self.control_period))
-
-    @property
     def plant_label(self) -> str:
         """The plant as the scenario names it: a preset, or its mapping as JSON."""
         plant = self.source['plant']
