@@ -28,6 +28,7 @@ setup(
             'fmtej-bench-sim = fmtej_sim.bench_sim:main',
             'fmtej-reproduce = fmtej_sim.reproduce:main',
             'plant_node = fmtej_sim.plant_node:main',
+            'echo_node = fmtej_sim.echo_node:main',
             'rig_emulator_node = fmtej_sim.rig_emulator_node:main',
             'fmtej-graph = fmtej_sim.graph:main',
             'recorder_node = fmtej_sim.recorder_node:main',

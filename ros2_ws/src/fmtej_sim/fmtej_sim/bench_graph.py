@@ -14,7 +14,9 @@ the controller cannot shorten), beside issue #13's targets (rate >= 990 Hz, p50 
 p99 <= 1 ms at 1 kHz). ``trigger``: ``timer`` steps on the control timer, ``sample`` in the
 shoulder sample's callback. ``--controllers`` picks the laws (default: the node's
 ``fmtej_rig``, whose observer integrates the arm model at every step, and the paper's
-``fmtej``). ``--realtime-priority N`` runs both nodes under SCHED_FIFO (``chrt -f N``), as a
+``fmtej``) and ``echo`` (:mod:`fmtej_sim.echo_node`: no law, each shoulder sample answered at
+once with a zero torque, once per executor: the floor that the transport, the executor and one
+publication leave under any law). ``--realtime-priority N`` runs both nodes under SCHED_FIFO (``chrt -f N``), as a
 rig's control loop runs. Real time, not sim time: jitter is a wall-clock property (and the
 events executor runs no sim-time timers). A benchmark, not a test: it prints figures and
 asserts nothing. Run it under scripts/isolate.sh (it starts ROS processes).
@@ -33,6 +35,9 @@ COLUMNS = ('plant_rate_hz', 'rate_hz', 'period_std_ms', 'period_p99_ms', 'period
            'shoulder_latency_p50_ms', 'shoulder_latency_p99_ms',
            'shoulder_arrival_latency_p50_ms', 'shoulder_arrival_latency_p99_ms')
 
+
+ECHO = 'echo'
+"""The ``--controllers`` name of the floor: :mod:`fmtej_sim.echo_node` in the controller's place."""
 
 TARGETS = {'rate_hz': ('>=', 990.0), 'shoulder_latency_p50_ms': ('<=', 0.3),
            'shoulder_latency_p99_ms': ('<=', 1.0)}
@@ -60,9 +65,15 @@ def measure(executor, rate_hz, seconds, trigger='timer', prefix=(), controller='
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-    controller = start_node('fmtej_controller', 'controller_node', [
-        '-p', f'executor:={executor}', '-p', f'control_rate_hz:={rate_hz}',
-        '-p', f'trigger:={trigger}', '-p', f'controller:={controller}'], prefix=prefix)
+    if controller == ECHO:
+        status_name = 'fmtej_echo'
+        controller = start_node('fmtej_sim', 'echo_node', ['-p', f'executor:={executor}'],
+                                prefix=prefix)
+    else:
+        status_name = 'fmtej_controller'
+        controller = start_node('fmtej_controller', 'controller_node', [
+            '-p', f'executor:={executor}', '-p', f'control_rate_hz:={rate_hz}',
+            '-p', f'trigger:={trigger}', '-p', f'controller:={controller}'], prefix=prefix)
     plant = start_node('fmtej_sim', 'plant_node', ['-p', 'sim_time:=false',
                                                    '-p', f'executor:={executor}',
                                                    '-p', "plant_overrides:='{loop: ideal}'"],
@@ -74,7 +85,7 @@ def measure(executor, rate_hz, seconds, trigger='timer', prefix=(), controller='
 
     def on_diagnostics(msg):
         for status in msg.status:
-            if status.name == 'fmtej_controller' and status.message == 'running':
+            if status.name == status_name and status.message == 'running':
                 last.clear()
                 last.update({kv.key: kv.value for kv in status.values})
             elif status.name == 'fmtej_plant' and last:
@@ -116,8 +127,10 @@ def main(argv=None):
     parser.add_argument('--rates', nargs='+', type=float, default=[500.0, 1000.0])
     parser.add_argument('--triggers', nargs='+', default=['timer', 'sample'],
                         choices=['timer', 'sample'])
-    parser.add_argument('--controllers', nargs='+', default=['fmtej_rig', 'fmtej'],
-                        choices=LAW_NAMES + VARIANT_NAMES)
+    parser.add_argument('--controllers', nargs='+', default=[ECHO, 'fmtej_rig', 'fmtej'],
+                        choices=(ECHO, *LAW_NAMES, *VARIANT_NAMES),
+                        help=f'the laws to run, and {ECHO!r}: the floor, no law (one row per '
+                        'executor, answering each sample at once)')
     parser.add_argument('--seconds', type=float, default=8.0,
                         help='measuring time per run after the loop has started (s); the '
                         'controller keeps its last 2000 periods')
@@ -140,6 +153,9 @@ def main(argv=None):
     print(f'{"target (1 kHz)":27s} {"":8s} {"":>8s} ' + ' '.join(
         f'{_target(c):>{_width(c)}s}' for c in COLUMNS))
     runs = itertools.product(args.controllers, args.executors, args.triggers, args.rates)
+    # The echo has no timer and no rate of its own: one row per executor, on the samples.
+    runs = dict.fromkeys((c, e, 'sample', 1000.0) if c == ECHO else (c, e, t, r)
+                         for c, e, t, r in runs)
     for controller, executor, trigger, rate in runs:
         row = f'{controller:10s} {executor:16s} {trigger:8s} {rate:8.0f} '
         try:
