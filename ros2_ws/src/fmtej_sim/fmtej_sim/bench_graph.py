@@ -16,10 +16,11 @@ shoulder sample's callback. ``--controllers`` picks the laws (default: the node'
 ``fmtej_rig``, whose observer integrates the arm model at every step, and the paper's
 ``fmtej``) and ``echo`` (:mod:`fmtej_sim.echo_node`: no law, each shoulder sample answered at
 once with a zero torque, once per executor: the floor that the transport, the executor and one
-publication leave under any law). ``--realtime-priority N`` runs both nodes under SCHED_FIFO (``chrt -f N``), as a
-rig's control loop runs. Real time, not sim time: jitter is a wall-clock property (and the
-events executor runs no sim-time timers). A benchmark, not a test: it prints figures and
-asserts nothing. Run it under scripts/isolate.sh (it starts ROS processes).
+publication leave under any law). ``--realtime-priority N`` runs both nodes under SCHED_FIFO
+(``chrt -f N``), as a rig's control loop runs. Real time, not sim time: jitter is a
+wall-clock property (and the events executor runs no sim-time timers). A benchmark, not a
+test: it prints figures and asserts nothing. Run it under scripts/isolate.sh (it starts ROS
+processes).
 """
 
 import argparse
@@ -37,7 +38,8 @@ COLUMNS = ('plant_rate_hz', 'rate_hz', 'period_std_ms', 'period_p99_ms', 'period
 
 
 ECHO = 'echo'
-"""The ``--controllers`` name of the floor: :mod:`fmtej_sim.echo_node` in the controller's place."""
+"""The ``--controllers`` name of the floor: :mod:`fmtej_sim.echo_node` in the controller's
+place."""
 
 TARGETS = {'rate_hz': ('>=', 990.0), 'shoulder_latency_p50_ms': ('<=', 0.3),
            'shoulder_latency_p99_ms': ('<=', 1.0)}
