@@ -22,7 +22,8 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 
-from fmtej_controller.controller_node import ControllerNode, step_dt  # noqa: E402
+from fmtej_controller.controller_node import ControllerNode  # noqa: E402
+from fmtej_controller.sampling import step_dt  # noqa: E402
 from fmtej_sim.plant import Plant  # noqa: E402
 from fmtej_sim.presets import build_plant, preset_dict  # noqa: E402
 

@@ -4,7 +4,7 @@ fake clock: what it admits, drops and counts, and when it calls a flood."""
 import pytest
 
 from clocks import ManualClock
-from fmtej_controller.sampling import InputGuard
+from fmtej_controller.sampling import input_report, InputGuard
 
 
 def test_a_sensor_at_its_rate_and_its_bursts_pass_untouched():
@@ -70,3 +70,18 @@ def test_a_second_publisher_or_a_restart_is_not_counted_as_a_gap():
     assert guard.skipped == 0
     guard.admit(None)                          # an RMW that gives no sequence numbers
     assert guard.skipped == 0
+
+
+def test_the_report_names_each_topic_and_warns_only_for_the_flooded_one():
+    clock = ManualClock()
+    quiet, flooded = InputGuard(2000.0, clock=clock), InputGuard(2000.0, clock=clock)
+    for k in range(1, 101):                   # 0.1 s: 100 quiet samples, 2000 flooded ones
+        clock.t = k * 1e-3
+        assert quiet.admit(k)
+        for j in range(20):
+            flooded.admit(20 * k + j)
+    values, floods = input_report({'joint_states': quiet, 'vision/joint_states': flooded})
+    assert values['joint_states_dropped'] == 0 and values['joint_states_published_hz'] < 1100
+    assert values['vision_joint_states_dropped'] == flooded.dropped > 1000
+    assert len(floods) == 1 and floods[0].startswith('input flood on vision/joint_states: ')
+    assert 'over max_input_rate_hz 2000' in floods[0]

@@ -8,7 +8,7 @@ import pytest
 from fmtej_controller.arm import forward_kinematics, uniform_arm
 from fmtej_controller.laws import law_config, TaskSpaceController
 from fmtej_controller.sampling import SampledController
-from fmtej_controller.supervisor import ReferenceSource, Supervisor, TimingStats
+from fmtej_controller.supervisor import LockstepTicks, ReferenceSource, Supervisor, TimingStats
 from fmtej_controller.trajectories import PAPER_TRAJECTORIES
 
 from clocks import ManualClock
@@ -159,3 +159,15 @@ def test_timing_figures_are_the_percentiles_of_what_was_recorded():
     # The window keeps the last 100: latencies of 0.201 to 0.300 ms, median 0.2505 ms.
     assert figures['shoulder_latency_p50_ms'] == pytest.approx(0.2505, abs=1e-9)
     assert figures['shoulder_arrival_latency_p99_ms'] == pytest.approx(0.1)
+
+
+# --- the lockstep tick (LockstepTicks) ------------------------------------------------------
+
+def test_a_lockstep_tick_waits_for_the_samples_it_announces_and_is_answered_once():
+    ticks = LockstepTicks()
+    assert ticks.offer([7, 2_000_000, 1_000_000, 0]) is None
+    assert ticks.due(999_999, 0) is None             # the shoulder sample still in flight
+    assert ticks.due(1_000_000, 0) == (7, 2_000_000, 1_000_000)
+    assert ticks.due(1_000_000, 0) is None and ticks.pending is None     # answered once
+    assert 'need [tick, time, shoulder stamp, elbow stamp]' in ticks.offer([1, 2, 3])
+    assert ticks.pending is None                     # a malformed tick is not kept

@@ -18,13 +18,12 @@ running.
 Topics (relative names): subscribes ``joint_states`` (the shoulder, from the drive or the
 plant), ``vision/joint_states`` (the elbow) and in lockstep ``sim/lockstep``; publishes
 ``effort_controller/commands`` (std_msgs/Float64MultiArray, [shoulder torque N m]),
-``fmtej/state`` (sensor_msgs/JointState, one per step: :data:`STATE_NAMES`, stamped with the
-shoulder sample the step answers), with ``legacy_topics`` also ``fmtej/reference``,
-``fmtej/end_effector`` and ``fmtej/debug``, and ``/diagnostics``.
+``fmtej/state`` (sensor_msgs/JointState, one per step:
+:data:`fmtej_controller.controller_settings.STATE_NAMES`, stamped with the shoulder sample the
+step answers) and ``/diagnostics``.
 Services: ``~/enable`` (std_srvs/SetBool), ``~/reset_integrator`` (std_srvs/Trigger).
 """
 
-from dataclasses import dataclass, replace
 import math
 import time
 
@@ -35,93 +34,23 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, Int64MultiArray, MultiArrayDimension
+from std_msgs.msg import Float64MultiArray, Int64MultiArray
 from std_srvs.srv import SetBool, Trigger
 
 from fmtej_controller.arm import PlanarArm
-from fmtej_controller.laws import ControlConfigError, INTERNAL_NAMES, LawConfig
+from fmtej_controller.controller_settings import (check_settings, law_config, NodeSettings,
+                                                  refusal, STATE_NAMES, state_row)
+from fmtej_controller.laws import LawConfig
 from fmtej_controller.node_runner import (declare_parameters, diagnostics_message, EXECUTORS,
                                           refuse_use_sim_time_changes, run_node)
-from fmtej_controller.parameters import ARM_PARAMETERS, described, parameter_specs
-from fmtej_controller.registry import build_controller, CONTROLLER_NAMES, controller_config
+from fmtej_controller.parameters import ARM_PARAMETERS, parameter_specs
+from fmtej_controller.registry import build_controller, controller_config
 from fmtej_controller.rig import rig_arm_fields
-from fmtej_controller.sampling import (InputGuard, ns_to_time,  # noqa: F401
-                                       SampledController, stamp_to_ns, step_dt)
-from fmtej_controller.supervisor import ReferenceSource, Supervisor, TimingStats
+from fmtej_controller.sampling import (input_report, InputGuard, ns_to_time,
+                                       SampledController, stamp_to_ns)
+from fmtej_controller.supervisor import (LockstepTicks, ReferenceSource, Supervisor,
+                                         TimingStats)
 from fmtej_controller.trajectories import PAPER_TRAJECTORIES
-
-JOINT_NAMES = ('shoulder', 'elbow')
-"""The rig's joints, in the order of the arm model (joint 0 active, joint 1 passive): the
-default of the ``joint_names`` parameter."""
-
-STATE_NAMES = ('tau_cmd', 'y_des', 'y', 'step_time', 'commanded', 'tick') + INTERNAL_NAMES
-"""The entries of fmtej/state (sensor_msgs/JointState, ``name`` and ``position``): the
-command (N m), the reference and the end-effector the law used (m; NaN when the tick had no law
-step), the node time of the step (s), whether this tick sent a command (1: a law step or a
-hold's zero; 0: nothing was due), the lockstep tick it answers (-1 without lockstep), then the
-law's internals (:data:`fmtej_controller.laws.INTERNAL_NAMES`)."""
-
-
-@dataclass(frozen=True)
-class NodeSettings:
-    """The controller node's own parameters (the law's come from its configuration, the arm
-    model's from the rig's URDF): declared from these fields by
-    :func:`fmtej_controller.node_runner.declare_parameters`."""
-
-    controller: str = described(
-        'fmtej_rig', f'controller: one of {", ".join(CONTROLLER_NAMES)} (fmtej_rig: the fuzzy '
-        "MTEJ for the rig's loop, docs/control-laws.md; ann: the section-5 neural-network "
-        'baseline)', read_only=True)
-    control_rate_hz: float = described(1000.0, 'timer rate of the control step', unit='Hz',
-                                       low=10.0, high=5000.0, read_only=True)
-    trajectory: str = described(
-        'case2', f'reference: {", ".join(PAPER_TRAJECTORIES)}, or setpoint (targets y in m on '
-        'fmtej/setpoint, geometry_msgs/PointStamped)', read_only=True)
-    setpoint_rate: float = described(
-        10.0, 'with trajectory setpoint: the reference moves to a new target as eq. (29), '
-        'y0 + (y - y0)(1 - exp(-rate t)); 10 as case 2', unit='1/s', low=0.01, high=1000.0)
-    stale_timeout_s: float = described(0.05, 'a measurement older than this commands zero '
-                                       'torque', unit='s', low=1e-3, high=10.0)
-    watchdog_timeout_s: float = described(
-        0.5, 'wall-clock seconds without any measurement after which zero torque is commanded '
-        'even when the node clock stands still (sim time with a dead /clock)', unit='s',
-        low=0.01, high=60.0)
-    fresh_samples_only: bool = described(
-        True, 'compute and publish only on a new shoulder sample (a new stamp); a tick without '
-        'one does nothing: a timer faster than the drive must not feed the law repeated '
-        'samples, nor flood the drive with commands', read_only=True)
-    trigger: str = described(
-        'timer', 'what steps the law: timer (a fresh sample is taken up at the next tick of '
-        "control_rate_hz) or sample (in the shoulder sample's own callback: no wait for a "
-        'tick; the timer then only supervises, at control_rate_hz / 10)', read_only=True)
-    max_input_rate_hz: float = described(
-        2000.0, 'input flood guard: measurements beyond this sustained rate per topic (bursts '
-        'of 0.05 s of it pass) are dropped on arrival and counted, and /diagnostics warns; the '
-        'fastest sensor here is the 1 kHz simulated plant, so twice that. 0 = no limit; never '
-        'applied in lockstep (every sample counts there)', unit='msg/s', low=0.0, high=1e6,
-        read_only=True)
-    lockstep: bool = described(
-        False, "step on the plant's sim/lockstep ticks (a simulated plant in sim time that "
-        'waits for each answer) instead of on the timer: each tick is answered once, on '
-        'fmtej/state, after every sample it announces has come; the reliable sample '
-        'subscriptions it needs are made too', read_only=True)
-    wait_for_state_subscribers: int = described(
-        0, 'in lockstep, answer no tick before fmtej/state has this many matched '
-        'subscriptions (the plant and a recorder: 2), so a recording holds every step from '
-        'the first', read_only=True)
-    reference_at_zero: bool = described(
-        False, "the reference's t = 0 is node time 0 (a simulation that starts at 0) instead "
-        'of the first control step', read_only=True)
-    legacy_topics: bool = described(
-        False, 'also publish fmtej/reference, fmtej/end_effector and fmtej/debug per step '
-        '(what fmtej/state carries in one stamped message)', read_only=True)
-    observer_horizon_s: float = described(
-        -1.0, "for a controller with an observer (fmtej_rig): how far ahead it predicts the "
-        "state, the loop's actuation delay; < 0: the controller's own (1.5 ms)", unit='s',
-        low=-1.0, high=0.5, read_only=True)
-    joint_names: tuple = described(
-        JOINT_NAMES, "the names of the arm model's joints in the joint messages, in model "
-        'order (the active shoulder, then the passive elbow)', read_only=True)
 
 
 class ControllerNode(Node):
@@ -132,10 +61,10 @@ class ControllerNode(Node):
         super().__init__('fmtej_controller', **kwargs)
         ro = ParameterDescriptor(read_only=True)
         declare_parameters(self, parameter_specs(NodeSettings))
-        controller = self.get_parameter('controller').value
-        if controller not in CONTROLLER_NAMES:
-            raise ValueError(f'controller must be one of {CONTROLLER_NAMES}, got '
-                             f'{controller!r}')
+        gp = self.get_parameter
+        controller, trajectory, trigger, lockstep = (
+            gp(n).value for n in ('controller', 'trajectory', 'trigger', 'lockstep'))
+        check_settings(controller, trajectory, trigger, lockstep, gp('use_sim_time').value)
         # Every law setting's default is its configuration's (fmtej_controller.laws): the
         # chosen law's preset, so that mtej_i100 gets its kI of 100.
         law_defaults = controller_config(controller)
@@ -152,15 +81,11 @@ class ControllerNode(Node):
         self._live = isinstance(law_defaults, LawConfig)
         declare_parameters(self, self._tunable, read_only=not self._live)
 
-        gp = self.get_parameter
-        self._arm = PlanarArm(**{field: tuple(gp(name).value) for name, field in ARM_PARAMETERS})
-        name = gp('trajectory').value
-        if name not in PAPER_TRAJECTORIES and name != 'setpoint':
-            raise ValueError(f'trajectory must be one of {tuple(PAPER_TRAJECTORIES)} or '
-                             f'setpoint, got {name!r}')
+        self._arm = PlanarArm(**{field: tuple(gp(p).value) for p, field in ARM_PARAMETERS})
         # With setpoints the reference is made at the first measurement (hold where the arm
         # is) and remade at each target.
-        self._trajectory = PAPER_TRAJECTORIES[name]() if name != 'setpoint' else None
+        self._trajectory = (PAPER_TRAJECTORIES[trajectory]() if trajectory != 'setpoint'
+                            else None)
         self._period = 1.0 / gp('control_rate_hz').value
         self._controller = build_controller(self._arm, self._config_from({}))
         # When the law steps and on what (fresh samples, dt from their stamps, the observer of
@@ -169,18 +94,13 @@ class ControllerNode(Node):
                                           fresh_only=bool(gp('fresh_samples_only').value))
 
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        self._lockstep = bool(gp('lockstep').value)
+        self._lockstep = bool(lockstep)
         self._cmd_pub = self.create_publisher(Float64MultiArray, 'effort_controller/commands',
                                               reliable)
         # Deep: a recorder that falls behind a fast lockstep run must not lose any step.
         self._state_pub = self.create_publisher(
             JointState, 'fmtej/state',
             QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
-        self._legacy = bool(gp('legacy_topics').value)
-        if self._legacy:
-            self._ref_pub = self.create_publisher(PointStamped, 'fmtej/reference', reliable)
-            self._ee_pub = self.create_publisher(PointStamped, 'fmtej/end_effector', reliable)
-            self._debug_pub = self.create_publisher(Float64MultiArray, 'fmtej/debug', reliable)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', reliable)
         # In lockstep every sample counts (the plant announces which ones each tick needs):
         # reliable, deep enough for the samples between two ticks.
@@ -201,18 +121,15 @@ class ControllerNode(Node):
             if not with_info:
                 callback = (lambda cb: lambda msg: cb(msg, {}))(callback)
             self.create_subscription(JointState, topic, callback, sensors)
-        self._tick = None            # (number, time, shoulder, elbow stamps ns) not answered yet
+        self._ticks = LockstepTicks()
         self._sent = None            # the command this tick sent (N m), if any
         self._cmd_msg = Float64MultiArray()
         self._state_msg = JointState(name=list(STATE_NAMES))
         self._state_check, self._state_read = 0, True
         self._state_readers = int(gp('wait_for_state_subscribers').value)
         if self._lockstep:
-            if not gp('use_sim_time').value:
-                raise ValueError('lockstep needs use_sim_time: the plant\'s clock is the '
-                                 'tick the controller answers')
             self.create_subscription(Int64MultiArray, 'sim/lockstep', self._on_tick, reliable)
-        if name == 'setpoint':
+        if trajectory == 'setpoint':
             self.create_subscription(PointStamped, 'fmtej/setpoint', self._on_setpoint, reliable)
         self.create_service(SetBool, '~/enable', self._on_enable)
         self.create_service(Trigger, '~/reset_integrator', self._on_reset)
@@ -233,9 +150,6 @@ class ControllerNode(Node):
         self._timing = TimingStats()
         # The control step: on the timer, in the shoulder callback, or on the plant's ticks in
         # lockstep. A timer always supervises (holds, stale samples) except in lockstep.
-        trigger = gp('trigger').value
-        if trigger not in ('timer', 'sample'):
-            raise ValueError(f"trigger must be 'timer' or 'sample', got {trigger!r}")
         self._on_sample = trigger == 'sample' and not self._lockstep
         self._timer = None if self._lockstep else self.create_timer(
             self._period * (10.0 if self._on_sample else 1.0), self._step)
@@ -247,28 +161,16 @@ class ControllerNode(Node):
     # --- parameters ------------------------------------------------------------------------
 
     def _config_from(self, changes):
-        fields = {field: self.get_parameter(name).value for name, field, *_ in self._tunable}
-        fields.update(changes)
-        fields['filter_cutoff_hz'] = self.get_parameter('filter_cutoff_hz').value
-        config = controller_config(self.get_parameter('controller').value, dt=self._period,
-                                   **fields)
-        horizon = self.get_parameter('observer_horizon_s').value
-        if getattr(config, 'observer', None) is not None and horizon >= 0.0:
-            config = replace(config, observer=replace(config.observer, horizon_s=horizon))
-        return config
+        gp = self.get_parameter
+        fields = {field: gp(name).value for name, field, *_ in self._tunable}
+        return law_config(gp('controller').value, self._period, {**fields, **changes},
+                          gp('filter_cutoff_hz').value, gp('observer_horizon_s').value)
 
     def _validate(self, params):
         changes = {field: p.value for p in params for name, field, *_ in self._tunable
                    if p.name == name}
-        for p in params:
-            if isinstance(p.value, float) and not math.isfinite(p.value):
-                return SetParametersResult(successful=False,
-                                           reason=f'{p.name} must be finite, got {p.value}')
-        try:
-            self._config_from(changes)
-        except ControlConfigError as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        return SetParametersResult(successful=True)
+        reason = refusal({p.name: p.value for p in params}, lambda: self._config_from(changes))
+        return SetParametersResult(successful=reason is None, reason=reason or '')
 
     def _apply(self, params):
         self._sup.stale_timeout = self.get_parameter('stale_timeout_s').value
@@ -291,34 +193,31 @@ class ControllerNode(Node):
 
     def _store(self, msg):
         self._sup.store(msg.name, msg.position, msg.velocity, stamp_to_ns(msg.header.stamp))
-        if self._tick is not None:
+        if self._ticks.pending is not None:
             self._answer_tick()
 
     def _on_tick(self, msg):
         """The plant's lockstep tick: [its number, its time, the stamps of the newest shoulder
         and elbow samples it has delivered (ns)]; answered once those samples are here."""
-        if len(msg.data) != 4:
-            self.get_logger().warn(f'ignoring a sim/lockstep message of {len(msg.data)} '
-                                   'values: need [tick, time, shoulder stamp, elbow stamp]',
-                                   throttle_duration_sec=1.0)
+        warning = self._ticks.offer(msg.data)
+        if warning is not None:
+            self.get_logger().warn(warning, throttle_duration_sec=1.0)
             return
-        self._tick = tuple(int(v) for v in msg.data)
         self._answer_tick()
 
     def _answer_tick(self):
         """Step on the pending tick if every sample it announces has come (and, at the start,
         every reader of fmtej/state is matched; the watchdog timer retries that)."""
-        if self._tick is None:
+        if self._ticks.pending is None:
             return
         if self._state_readers > 0:
             if self._state_pub.get_subscription_count() < self._state_readers:
                 return
             self._state_readers = 0
-        number, tick, shoulder, elbow = self._tick
-        if self._sup.stamp_ns(0) < shoulder or self._sup.stamp_ns(1) < elbow:
-            return                   # a sample still in flight: its callback answers
-        self._tick = None
-        self._control(ns_to_time(tick), answer=(number, shoulder))
+        due = self._ticks.due(self._sup.stamp_ns(0), self._sup.stamp_ns(1))
+        if due is not None:
+            number, tick, shoulder = due
+            self._control(ns_to_time(tick), answer=(number, shoulder))
 
     def _on_shoulder(self, msg, info):
         if not self._inputs['joint_states'].admit(info.get('publication_sequence_number')):
@@ -411,18 +310,6 @@ class ControllerNode(Node):
         sent = self._now()
         shoulder, elbow = self._sup.sample_of(0), self._sup.sample_of(1)
         self._timing.latency(sent - shoulder[3], sent - elbow[3], shoulder[2] - shoulder[3])
-        if self._legacy:
-            stamp = self.get_clock().now().to_msg()
-            for pub, value in ((self._ref_pub, out.x_des[0]), (self._ee_pub, out.x[0])):
-                msg = PointStamped()
-                msg.header.stamp = stamp
-                msg.point.y = float(value)
-                pub.publish(msg)
-            debug = Float64MultiArray(data=[float(out.internals[k][0])
-                                            for k in INTERNAL_NAMES])
-            debug.layout.dim = [MultiArrayDimension(label=k, size=1, stride=1)
-                                for k in INTERNAL_NAMES]
-            self._debug_pub.publish(debug)
 
     def _publish_state(self, stamp_ns, tau, y_des, y, now, commanded, tick, internals):
         """fmtej/state: the step's command, reference, end-effector and internals, stamped with
@@ -438,11 +325,7 @@ class ControllerNode(Node):
             if not self._state_read:
                 return
         msg = self._state_msg            # one message, refilled: built once, cheap to publish
-        values = [float(tau), float(y_des), float(y), float(now), float(bool(commanded)),
-                  float(tick)]
-        values += ([float(internals[k][0]) for k in INTERNAL_NAMES] if internals is not None
-                   else [math.nan] * len(INTERNAL_NAMES))
-        msg.position = values
+        msg.position = state_row(tau, y_des, y, now, commanded, tick, internals)
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(stamp_ns), 1_000_000_000)
         self._state_pub.publish(msg)
 
@@ -450,30 +333,18 @@ class ControllerNode(Node):
         """Zero torque, and say why, when no measurement came for watchdog_timeout_s of wall
         time (:meth:`fmtej_controller.supervisor.Supervisor.watchdog`). In lockstep it also
         retries a tick held back by ``wait_for_state_subscribers``."""
-        if self._tick is not None:
-            self._answer_tick()
+        self._answer_tick()
         result = self._sup.watchdog(self.get_parameter('watchdog_timeout_s').value)
         if result is not None:
             self._send(result)
             self._publish_diagnostics()
 
     def _publish_diagnostics(self):
-        message = self._sup.status
-        ok = message == 'running'
+        inputs, floods = input_report(self._inputs)
+        message = '; '.join([self._sup.status, *floods])
+        ok = self._sup.status == 'running' and not floods
         values = {'controller': self.get_parameter('controller').value, 'steps': self._steps,
-                  **self._timing.summary(1.0 / self._period)}
-        for topic, guard in self._inputs.items():
-            window = guard.window()
-            key = topic.replace('/', '_')
-            values.update({f'{key}_published_hz': window.published_hz,
-                           f'{key}_taken_hz': window.taken_hz,
-                           f'{key}_dropped': guard.dropped, f'{key}_not_taken': guard.skipped})
-            if window.flood:
-                ok = False
-                message += (f'; input flood on {topic}: {window.published_hz:.0f} msg/s '
-                            f'published, over max_input_rate_hz {guard.limit:g}; '
-                            f'{window.taken_hz:.0f}/s taken, {window.dropped} dropped on '
-                            f'arrival, {window.skipped} never taken (DDS keeps the newest)')
+                  **self._timing.summary(1.0 / self._period), **inputs}
         self._diag_pub.publish(diagnostics_message(
             self, 'fmtej_controller', message, values,
             DiagnosticStatus.OK if ok else DiagnosticStatus.WARN))

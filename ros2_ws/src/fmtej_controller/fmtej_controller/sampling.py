@@ -246,3 +246,22 @@ class InputGuard:
         published_hz = (taken + skipped) / span
         return InputWindow(published_hz, taken / span, dropped, skipped,
                            self.limit > 0.0 and (dropped > 0 or published_hz > self.limit))
+
+
+def input_report(guards):
+    """The /diagnostics figures of the input guards ``{topic: InputGuard}`` since the last
+    call: ``({key: value}, [one warning per flooded topic])``, keys ``<topic>_published_hz``,
+    ``_taken_hz``, ``_dropped`` and ``_not_taken`` with '/' in the topic made '_'."""
+    values, floods = {}, []
+    for topic, guard in guards.items():
+        window = guard.window()
+        key = topic.replace('/', '_')
+        values.update({f'{key}_published_hz': window.published_hz,
+                       f'{key}_taken_hz': window.taken_hz,
+                       f'{key}_dropped': guard.dropped, f'{key}_not_taken': guard.skipped})
+        if window.flood:
+            floods.append(f'input flood on {topic}: {window.published_hz:.0f} msg/s published, '
+                          f'over max_input_rate_hz {guard.limit:g}; {window.taken_hz:.0f}/s '
+                          f'taken, {window.dropped} dropped on arrival, {window.skipped} never '
+                          'taken (DDS keeps the newest)')
+    return values, floods

@@ -279,6 +279,39 @@ class Supervisor:
         return self.hold(f'no measurement for {quiet:.2f} s of wall time')
 
 
+class LockstepTicks:
+    """The simulated plant's lockstep ticks, each answered once (issue #13, item 1).
+
+    A tick is [its number, its time (ns), the stamps (ns) of the newest shoulder and elbow
+    samples the plant has delivered]: :meth:`offer` keeps the newest, :meth:`due` hands it
+    out once every sample it announces has been stored, so the answer computes on exactly the
+    samples the offline run computes on.
+    """
+
+    def __init__(self) -> None:
+        self.pending: tuple[int, int, int, int] | None = None
+
+    def offer(self, data) -> str | None:
+        """Keep the tick ``data``; a warning instead when it is not four values."""
+        if len(data) != 4:
+            return (f'ignoring a sim/lockstep message of {len(data)} values: need [tick, '
+                    'time, shoulder stamp, elbow stamp]')
+        number, tick, shoulder, elbow = (int(v) for v in data)
+        self.pending = (number, tick, shoulder, elbow)
+        return None
+
+    def due(self, shoulder_ns: int, elbow_ns: int) -> tuple[int, int, int] | None:
+        """(number, time ns, shoulder stamp ns) of the pending tick once the newest stored
+        samples (their stamps) are the ones it announces, taking it; else None."""
+        if self.pending is None:
+            return None
+        number, tick, shoulder, elbow = self.pending
+        if shoulder_ns < shoulder or elbow_ns < elbow:
+            return None              # a sample still in flight: its callback asks again
+        self.pending = None
+        return number, tick, shoulder
+
+
 class TimingStats:
     """The control timer's achieved rate, period jitter and state-to-command latency.
 

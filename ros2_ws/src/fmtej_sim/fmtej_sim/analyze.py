@@ -220,7 +220,7 @@ def state_series(topics):
     """One row per control step, from the controller's ``fmtej/state`` messages.
 
     Each message carries the step's command, reference, end-effector, node time and internals
-    (:data:`fmtej_controller.controller_node.STATE_NAMES`), stamped with the shoulder sample
+    (:data:`fmtej_controller.controller_settings.STATE_NAMES`), stamped with the shoulder sample
     the step answered; ``tau_applied`` is the shoulder effort of the ``joint_states`` sample of
     that very stamp (what the actuator delivered when it was read). ``t`` counts from the first
     step's node time. Rows of answers without a law step (a hold's, in lockstep: no reference)

@@ -43,6 +43,7 @@ from std_msgs.msg import Float64MultiArray, Int64MultiArray
 import yaml
 
 from fmtej_controller.node_runner import diagnostics_message, effort_command, run_node
+from fmtej_controller.controller_settings import JOINT_NAMES
 from fmtej_controller.sampling import stamp_to_ns, time_to_ns
 from fmtej_sim.actuation import ActuationDelays, delay_summary
 from fmtej_sim.camera import Camera, camera_params, image_fields
@@ -51,8 +52,6 @@ from fmtej_sim.pacing import WallClockSteps
 from fmtej_sim.plant import Plant
 from fmtej_sim.presets import build_plant, preset_names
 from fmtej_sim.scenario import plant_fields
-
-JOINT_NAMES = ('shoulder', 'elbow')
 
 
 def _mapping(text, name):

@@ -29,6 +29,7 @@ from rclpy.qos import (DurabilityPolicy, qos_profile_sensor_data, QoSProfile,
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
+from fmtej_controller.controller_settings import JOINT_NAMES
 from fmtej_controller.node_runner import diagnostics_message, run_node
 from fmtej_sim.actuation import delay_summary
 from fmtej_sim.faulhaber_emulator import (EmulatedDrive, EmulatedRig, FaulhaberEmulator,
@@ -146,7 +147,7 @@ class RigEmulatorNode(Node):
         stamp = self.get_clock().now().to_msg()
         q, qd = self._plant.measure()
         elbow = JointState(name=['elbow'], position=[q[1]], velocity=[qd[1]])
-        truth = JointState(name=['shoulder', 'elbow'], position=list(self._plant.q),
+        truth = JointState(name=list(JOINT_NAMES), position=list(self._plant.q),
                            velocity=list(self._plant.qd), effort=[applied[0], 0.0])
         for msg, pub in ((elbow, self._elbow_pub), (truth, self._truth_pub)):
             msg.header.stamp = stamp
