@@ -25,7 +25,9 @@ def test_the_bench_measures_the_echo_floor_beside_a_law(capsys):
                                             ('fmtej', 'timer')], out
     index = {c: 4 + k for k, c in enumerate(bench_graph.COLUMNS)}
     for row in rows:
-        figures = {c: float(row[i]) for c, i in index.items()}
+        # The plant's rate needs two of its once-a-second diagnostics inside the window: not
+        # asked of so short a run. Every figure of the node's own is.
+        figures = {c: float(row[i]) for c, i in index.items() if c != 'plant_rate_hz'}
         assert all(math.isfinite(v) for v in figures.values()), row
         arrival = figures['shoulder_arrival_latency_p50_ms']
         assert 0.0 < arrival <= figures['shoulder_latency_p50_ms'], row

@@ -42,14 +42,18 @@ Hot path: one (768, 11) matrix-vector product, one exp over the 768 stacked feat
 numpy vector operations, about 50 us a step for the 2-link arm (the fuzzy MTEJ step: about 20 us).
 """
 
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 import math
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
+from fmtej_controller.arm import PlanarArm
 from fmtej_controller.laws import (actuate, check_transpose_arm, ControlConfigError,
                                    ControlOutput, INTERNAL_NAMES, low_pass_coefficient,
-                                   MeasurementError, measure_task, task_error)
+                                   MeasurementError, measure_task, Reference, task_error)
 from fmtej_controller.parameters import described
 
 _NAN_INTERNALS = tuple(name for name in INTERNAL_NAMES
@@ -160,14 +164,16 @@ def _finite(value):
     return math.isfinite(value)
 
 
-def ann_config(**overrides):
+def ann_config(**overrides: Any) -> AnnConfig:
     """The paper's section-5 configuration of the neural controller, with field overrides."""
     return AnnConfig(**overrides)
 
 
 # --- the networks -----------------------------------------------------------------------------
 
-def rbf_centres(dim, nodes, low, high, layout, seed):
+def rbf_centres(dim: int, nodes: int, low: float, high: float, layout: str,
+                seed: int | Sequence[int] | np.random.SeedSequence | np.random.BitGenerator
+                | np.random.Generator | None) -> np.ndarray:
     """Centres of one network: (nodes, dim) array in [low, high]^dim, each dimension spanning it.
 
     :param layout: ``'grid'`` (a full grid if ``nodes = k^dim``, else as ``'random'``) or
@@ -185,7 +191,7 @@ def rbf_centres(dim, nodes, low, high, layout, seed):
     return np.stack([rng.permutation(levels) for _ in range(dim)], axis=1)
 
 
-def gaussian_features(z, centres, width):
+def gaussian_features(z: npt.ArrayLike, centres: npt.ArrayLike, width: float) -> np.ndarray:
     """Gaussian basis ``exp(-|z - c_i|^2 / width^2)`` of each centre (the xi, eta, zeta of 37).
 
     :param z: scaled input, shape (d,); ``centres`` shape (nodes, d); ``width`` > 0.
@@ -210,7 +216,8 @@ class FeatureMap:
     :param size: length of s.
     """
 
-    def __init__(self, selections, scales, centres, width, size):
+    def __init__(self, selections: Sequence[Sequence[int]], scales: Sequence[Sequence[float]],
+                 centres: Sequence[np.ndarray], width: float, size: int) -> None:
         inv = 1.0 / float(width) ** 2
         rows = []
         for sel, sigma, cen in zip(selections, scales, centres):
@@ -224,14 +231,14 @@ class FeatureMap:
         self.bounds = np.cumsum([0] + [len(c) for c in centres])
         self.size = size
 
-    def __call__(self, s, out=None):
+    def __call__(self, s: list[float], out: np.ndarray | None = None) -> np.ndarray:
         """All features, shape (sum of nodes,), for the raw measurement s (a list)."""
         u = np.array(s + [v * v for v in s] + [1.0])
         if out is None:
             return np.exp(self.matrix @ u)
         return np.exp(np.matmul(self.matrix, u, out=out), out=out)
 
-    def split(self, phi):
+    def split(self, phi: np.ndarray) -> tuple[np.ndarray, ...]:
         """(xi, eta, zeta) views of the stacked features."""
         b = self.bounds
         return tuple(phi[b[k]:b[k + 1]] for k in range(len(b) - 1))
@@ -251,7 +258,7 @@ class AdaptiveNeuralController:
     (:attr:`weights`; :meth:`network_weights` gives W_H, W_C, W_tau).
     """
 
-    def __init__(self, arm, config=None):
+    def __init__(self, arm: PlanarArm, config: AnnConfig | None = None) -> None:
         if config is None:
             config = AnnConfig()
         check_transpose_arm(arm, config.jacobian)
@@ -297,19 +304,19 @@ class AdaptiveNeuralController:
         self.reset()
 
     @property
-    def name(self):
+    def name(self) -> str:
         return 'ann'
 
-    def with_config(self, **changes):
+    def with_config(self, **changes: Any) -> 'AdaptiveNeuralController':
         """A new controller for the same arm with some configuration fields changed."""
         return AdaptiveNeuralController(self.arm, replace(self.config, **changes))
 
-    def reset(self):
+    def reset(self) -> None:
         """Weights back to zero (their initial value, as in Ge et al.) and the filter cleared."""
         self.weights.fill(0.0)
         self._filtered = [0.0] * self.arm.a
 
-    def network_weights(self):
+    def network_weights(self) -> tuple[np.ndarray, ...]:
         """(W_H, W_C, W_tau) views: W_H (nodes, m, m) with W_H[i, l, k] the weight of node i
         on x_r''_l in task force k; W_C (nodes, m, m) likewise on x_r'_l (matrix form) or
         (nodes, 1, m) (vector form); W_tau (nodes, 1, m)."""
@@ -317,18 +324,20 @@ class AdaptiveNeuralController:
         e = self._edges
         return tuple(self.weights[e[k]:e[k + 1]].reshape(nodes, -1, m) for k in range(3))
 
-    def weight_norms(self):
+    def weight_norms(self) -> tuple[float, ...]:
         """Frobenius norms of (W_H, W_C, W_tau)."""
         sq = np.add.reduceat((self.weights * self.weights).sum(axis=1), self._edges[:-1])
         return tuple(float(v) for v in np.sqrt(sq))
 
-    def features(self, q, qd, tau_prev):
+    def features(self, q: Sequence[float], qd: Sequence[float],
+                 tau_prev: Sequence[float]) -> tuple[np.ndarray, ...]:
         """(xi, eta, zeta) at joint angles q, rates qd (n values) and applied command tau_prev
         (a values), each shape (nodes,): the basis vectors of eqs. (37, 38)."""
         s = [float(v) for v in list(q) + list(qd) + list(tau_prev)]
         return tuple(f.copy() for f in self._map.split(self._map(s)))
 
-    def compute(self, q, qd, reference, dt=None):
+    def compute(self, q: Sequence[float], qd: Sequence[float], reference: Reference,
+                dt: float | None = None) -> ControlOutput:
         """One control step: eqs. (33)-(38), then eq. (6), saturation and filter.
 
         :param q: measured joint angles, n values (rad), active and passive.
@@ -399,6 +408,6 @@ class AdaptiveNeuralController:
         return ControlOutput(tau, tau_raw, internals, degenerate, status, list(xs), list(x_d))
 
 
-def make_ann_controller(arm, **overrides):
+def make_ann_controller(arm: PlanarArm, **overrides: Any) -> AdaptiveNeuralController:
     """An :class:`AdaptiveNeuralController` with the paper's section-5 constants and overrides."""
     return AdaptiveNeuralController(arm, ann_config(**overrides))

@@ -25,12 +25,19 @@ Units: lengths m, masses kg, inertias kg m^2 about the link's centre of mass, an
 torques N m. The paper's plant is eq. (1)-(2).
 """
 
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, replace
 import math
+from typing import Any, TypeAlias
 
 import numpy as np
+import numpy.typing as npt
 
 TASK_COORDINATES = ('x', 'y')
+
+JointValue: TypeAlias = float | np.ndarray
+"""One joint's entry in the hot-path (``_lists``) functions: a float (one arm) or an array of
+shape (B,) (B arms at once)."""
 
 
 class ArmConfigError(ValueError):
@@ -114,21 +121,23 @@ class PlanarArm:
         object.__setattr__(self, '_code_array', _Compiled(self, np.cos, np.sin))
 
     @property
-    def m(self):
+    def m(self) -> int:
         """Number of task coordinates."""
         return len(self.task)
 
     @property
-    def a(self):
+    def a(self) -> int:
         """Number of actuated joints."""
         return len(self.active)
 
-    def with_changes(self, **changes):
+    def with_changes(self, **changes: Any) -> 'PlanarArm':
         """A copy with some fields replaced (validated, derived tables and code rebuilt)."""
         return replace(self, **changes)
 
 
-def uniform_arm(lengths, masses, active=(0,), task=('y',), gravity=0.0, extra_inertia=None):
+def uniform_arm(lengths: Sequence[float], masses: Sequence[float],
+                active: tuple[int, ...] = (0,), task: tuple[str, ...] = ('y',),
+                gravity: float = 0.0, extra_inertia: Iterable[float] | None = None) -> PlanarArm:
     """Return an arm of uniform slender links: lc = l/2, I = m l^2 / 12 (+ extra_inertia)."""
     extra = tuple(extra_inertia) if extra_inertia is not None else (0.0,) * len(lengths)
     return PlanarArm(lengths=tuple(lengths), com=tuple(0.5 * v for v in lengths),
@@ -369,7 +378,7 @@ def _compiled(arm, sample):
 
 # --- public numpy API: joint axis last, any leading batch axes -------------------------------
 
-def joint_rows(v):
+def joint_rows(v: npt.ArrayLike) -> list[float] | list[np.ndarray]:
     """Split an array (..., n) into a list of per-joint floats or (...)-arrays."""
     v = np.asarray(v, dtype=float)
     if v.ndim == 1:
@@ -377,7 +386,7 @@ def joint_rows(v):
     return [v[..., i] for i in range(v.shape[-1])]
 
 
-def stack_rows(nested):
+def stack_rows(nested: Sequence[Sequence[npt.ArrayLike]]) -> np.ndarray:
     """Inverse of joint_rows for nested lists: lists of rows -> array (..., r, c)."""
     arr = np.asarray(np.broadcast_arrays(*[np.asarray(x, dtype=float)
                                            for row in nested for x in row]))
@@ -391,17 +400,22 @@ def _stack_vector(values):
     return np.moveaxis(arr, 0, -1)
 
 
-def kinematics_lists(arm, q):
+def kinematics_lists(arm: PlanarArm, q: Sequence[JointValue]
+                     ) -> tuple[JointValue, JointValue, tuple[JointValue, ...],
+                                tuple[JointValue, ...]]:
     """Hot path: (x, y, dx/dq, dy/dq) of the end-effector for per-joint values q, eq. (3)."""
     return _compiled(arm, q[0]).kinematics(q)
 
 
-def dynamics_lists(arm, q, qd):
+def dynamics_lists(arm: PlanarArm, q: Sequence[JointValue], qd: Sequence[JointValue]
+                   ) -> tuple[tuple[JointValue, ...], tuple[JointValue, ...]]:
     """Hot path: (H flat row-major n*n, C n) of eq. (1) for per-joint values q, q'."""
     return _compiled(arm, q[0]).dynamics(q, qd)
 
 
-def rk4_lists(arm, x, drive, viscous, h, stuck=()):
+def rk4_lists(arm: PlanarArm, x: Sequence[JointValue], drive: Sequence[JointValue],
+              viscous: Sequence[JointValue], h: float, stuck: tuple[int, ...] = ()
+              ) -> list[JointValue]:
     """Hot path: one RK4 step of q'' = H^-1 (drive - viscous q' - C) over h seconds.
 
     :param x: state [q, q'] (2n values); drive: joint forces held over the step (N m);
@@ -411,7 +425,8 @@ def rk4_lists(arm, x, drive, viscous, h, stuck=()):
     return _compiled(arm, x[0]).motion(stuck)[0](x, drive, viscous, h)
 
 
-def holding_torques_lists(arm, x, tau, stuck):
+def holding_torques_lists(arm: PlanarArm, x: Sequence[JointValue], tau: Sequence[JointValue],
+                          stuck: tuple[int, ...]) -> tuple[JointValue, ...]:
     """Hot path: friction torque each joint of ``stuck`` needs to stay at rest (N m).
 
     Row s of eq. (1) with q''_s = 0: ``sum_j H_sj q''_j + C_s - tau_s``, where the free
@@ -420,7 +435,9 @@ def holding_torques_lists(arm, x, tau, stuck):
     return _compiled(arm, x[0]).motion(stuck)[1](x, tau)
 
 
-def task_terms_lists(arm, q):
+def task_terms_lists(arm: PlanarArm, q: Sequence[JointValue]
+                     ) -> tuple[tuple[JointValue, ...], tuple[JointValue, ...],
+                                tuple[JointValue, ...]]:
     """Hot path: (x task m, J flat m*n row-major, Ja~ flat m*a row-major) at joint angles q.
 
     Ja~ is the model-based effective Jacobian of eq. (5), generated per arm by
@@ -430,31 +447,32 @@ def task_terms_lists(arm, q):
     return _compiled(arm, q[0]).task_terms(q)
 
 
-def solve_lists(arm, A, b):
+def solve_lists(arm: PlanarArm, A: Sequence[JointValue], b: Sequence[JointValue]
+                ) -> tuple[JointValue, ...]:
     """Hot path: solve A x = b, A SPD flat row-major k*k (k <= n), entries floats or arrays."""
     return _compiled(arm, b[0]).solvers[len(b)](A, b)
 
 
-def forward_kinematics(arm, q):
+def forward_kinematics(arm: PlanarArm, q: npt.ArrayLike) -> np.ndarray:
     """End-effector position (..., 2) = [x, y] in metres for joint angles q (..., n)."""
     x, y, _, _ = kinematics_lists(arm, joint_rows(q))
     return _stack_vector([x, y])
 
 
-def task_position(arm, q):
+def task_position(arm: PlanarArm, q: npt.ArrayLike) -> np.ndarray:
     """Task coordinates x (..., m) of the end-effector, eq. (3)."""
     p = forward_kinematics(arm, q)
     return p[..., list(arm.task_rows)]
 
 
-def task_jacobian(arm, q):
+def task_jacobian(arm: PlanarArm, q: npt.ArrayLike) -> np.ndarray:
     """Task Jacobian J (..., m, n) with x' = J(q) q', eq. (3)-(4)."""
     _, _, jx, jy = kinematics_lists(arm, joint_rows(q))
     rows = (jx, jy)
     return stack_rows([rows[i] for i in arm.task_rows])
 
 
-def mass_matrix(arm, q):
+def mass_matrix(arm: PlanarArm, q: npt.ArrayLike) -> np.ndarray:
     """Mass matrix H(q) (..., n, n), symmetric positive definite, eq. (1)."""
     qr = joint_rows(q)
     H, _ = dynamics_lists(arm, qr, [0.0 * v for v in qr])
@@ -462,26 +480,28 @@ def mass_matrix(arm, q):
     return stack_rows([H[i * n:(i + 1) * n] for i in range(n)])
 
 
-def bias_vector(arm, q, qd):
+def bias_vector(arm: PlanarArm, q: npt.ArrayLike, qd: npt.ArrayLike) -> np.ndarray:
     """Coriolis/centrifugal/gravity vector C(q, q') (..., n) in N m, eq. (1)."""
     _, C = dynamics_lists(arm, joint_rows(q), joint_rows(qd))
     return _stack_vector(C)
 
 
-def kinetic_energy(arm, q, qd):
+def kinetic_energy(arm: PlanarArm, q: npt.ArrayLike, qd: npt.ArrayLike
+                   ) -> np.float64 | np.ndarray:
     """Kinetic energy 1/2 q'^T H q' (J), (...)."""
     H = mass_matrix(arm, q)
     qd = np.asarray(qd, dtype=float)
     return 0.5 * np.einsum('...i,...ij,...j->...', qd, H, qd)
 
 
-def potential_energy(arm, q):
+def potential_energy(arm: PlanarArm, q: npt.ArrayLike) -> np.float64 | np.ndarray:
     """Gravitational potential energy (J), zero at y = 0 of every centre of mass, (...)."""
     theta = np.cumsum(np.asarray(q, dtype=float), axis=-1)
     return arm.gravity * np.sum(np.asarray(arm._G) * np.sin(theta), axis=-1)
 
 
-def joint_accelerations(arm, q, qd, tau):
+def joint_accelerations(arm: PlanarArm, q: npt.ArrayLike, qd: npt.ArrayLike,
+                        tau: npt.ArrayLike) -> np.ndarray:
     """Forward dynamics q'' = H^-1 (tau - C) (..., n) for joint torques tau (..., n)."""
     qr, qdr, tr = joint_rows(q), joint_rows(qd), joint_rows(tau)
     H, C = dynamics_lists(arm, qr, qdr)

@@ -8,6 +8,7 @@ inputs), their ratio, and the largest |difference| of D1 and D2 over the inputs 
 """
 
 import argparse
+from collections.abc import Callable, Sequence
 import math
 import random
 import sys
@@ -16,7 +17,7 @@ import time
 from fmtej_controller.fuzzy import FuzzyGainTuner, FuzzyParams
 
 
-def random_inputs(params, count, seed):
+def random_inputs(params: FuzzyParams, count: int, seed: int) -> list[tuple[float, float, float]]:
     """``count`` seeded (e, de, dde) triples covering all membership regions of ``params``.
 
     Each magnitude is log-uniform between 0.1 x the inner and 3 x the outer breakpoint, with a
@@ -35,9 +36,11 @@ def random_inputs(params, count, seed):
             for _ in range(count)]
 
 
-def time_per_call(evaluate, inputs):
+def time_per_call(evaluate: Callable[[float, float, float], tuple[float, float]],
+                  inputs: Sequence[tuple[float, float, float]]
+                  ) -> tuple[float, list[tuple[float, float]]]:
     """Mean wall time of ``evaluate(*x)`` over ``inputs`` (s) and the list of results."""
-    results = []
+    results: list[tuple[float, float]] = []
     append = results.append
     start = time.perf_counter()
     for x in inputs:
@@ -45,7 +48,7 @@ def time_per_call(evaluate, inputs):
     return (time.perf_counter() - start) / len(inputs), results
 
 
-def main(argv=None):
+def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog='fmtej-bench-fuzzy',
         description='Time the fast fuzzy gain tuner against scikit-fuzzy on the same inputs.')

@@ -9,19 +9,23 @@ Hot-path functions take the per-joint lists of :mod:`fmtej_controller.arm`; the 
 numpy arrays (..., n) and return (..., m, a) and (..., a, a).
 """
 
+from collections.abc import Sequence
 import math
 
 import numpy as np
+import numpy.typing as npt
 
-from fmtej_controller.arm import (dynamics_lists, joint_rows, kinematics_lists,
-                                  solve_lists, stack_rows)
+from fmtej_controller.arm import (dynamics_lists, joint_rows, JointValue, kinematics_lists,
+                                  PlanarArm, solve_lists, stack_rows)
 
 
 class EffectiveJacobianError(ValueError):
     """The requested form of the effective Jacobian does not apply to this arm."""
 
 
-def effective_terms_lists(arm, H, J):
+def effective_terms_lists(arm: PlanarArm, H: Sequence[JointValue],
+                          J: Sequence[Sequence[JointValue]]
+                          ) -> tuple[list[list[JointValue]], list[list[JointValue]]]:
     """Return (Ja~, Haa~) of eq. (5) from H (flat n*n) and task Jacobian rows J (m lists of n).
 
     Ja~ is a list of m rows of a entries; Haa~ a list of a rows of a entries.
@@ -40,7 +44,8 @@ def effective_terms_lists(arm, H, J):
     return Ja, Haa
 
 
-def effective_jacobian_mass_free_lists(arm, q):
+def effective_jacobian_mass_free_lists(arm: PlanarArm, q: Sequence[JointValue]
+                                       ) -> list[list[JointValue]]:
     """Ja~ of eq. (5) for one passive, uniform last link, from link lengths alone.
 
     For a uniform slender last link (lc = l/2, I = m l^2/12) the ratio Hpa/Hpp is
@@ -73,7 +78,7 @@ def effective_jacobian_mass_free_lists(arm, q):
     return out
 
 
-def effective_jacobian(arm, q):
+def effective_jacobian(arm: PlanarArm, q: npt.ArrayLike) -> np.ndarray:
     """Model-based effective Jacobian Ja~ (..., m, a), eq. (5)."""
     qr = joint_rows(q)
     H, _ = dynamics_lists(arm, qr, [0.0 * v for v in qr])
@@ -82,7 +87,7 @@ def effective_jacobian(arm, q):
     return stack_rows(effective_terms_lists(arm, H, J)[0])
 
 
-def effective_inertia(arm, q):
+def effective_inertia(arm: PlanarArm, q: npt.ArrayLike) -> np.ndarray:
     """Effective inertia Haa~ (..., a, a) of the active joints, eq. (5)."""
     qr = joint_rows(q)
     H, _ = dynamics_lists(arm, qr, [0.0 * v for v in qr])
@@ -90,12 +95,13 @@ def effective_inertia(arm, q):
     return stack_rows(effective_terms_lists(arm, H, [jx])[1])
 
 
-def effective_jacobian_mass_free(arm, q):
+def effective_jacobian_mass_free(arm: PlanarArm, q: npt.ArrayLike) -> np.ndarray:
     """Mass-free effective Jacobian Ja~ (..., m, a) for a uniform passive last link."""
     return stack_rows(effective_jacobian_mass_free_lists(arm, joint_rows(q)))
 
 
-def task_space_inertia_lists(ja, haa):
+def task_space_inertia_lists(ja: Sequence[Sequence[float]], haa: Sequence[Sequence[float]]
+                             ) -> list[list[float]]:
     """Task-space inertia ``H^ = Ja~^-T Haa~ Ja~^-1`` of eq. (8), for m = a.
 
     :param ja: Ja~ as m rows of a entries (m); ``haa``: Haa~ as a rows of a entries

@@ -31,10 +31,12 @@ speed far beyond reach, so the drive's own current limiter holds |i| at the peak
 current limits LPC = LCC = |i| set every cycle).
 """
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 import math
 import re
 import time
+from typing import Any, cast
 
 from fmtej_controller.parameters import described
 
@@ -64,7 +66,7 @@ class FaulhaberError(RuntimeError):
 class DriveErrorReply(FaulhaberError):
     """The drive answered a request with one of its error strings."""
 
-    def __init__(self, request, reply):
+    def __init__(self, request: str, reply: str) -> None:
         self.request, self.reply = request, reply
         hint = {
             'unknown command': 'the firmware does not know this command: check the '
@@ -103,7 +105,7 @@ def _normal(text):
     return ' '.join(re.sub(r'[^\x00-\x7f]+', '-', text).split()).lower()
 
 
-def is_error_reply(text):
+def is_error_reply(text: str) -> bool:
     """True for one of :data:`ERROR_REPLIES` (any case, any dash)."""
     return _normal(text) in {_normal(e) for e in ERROR_REPLIES}
 
@@ -116,7 +118,7 @@ def _is_integer(reply):
     return re.fullmatch(r'\s*-?\d+\s*', reply) is not None
 
 
-def format_command(name, argument=None, node=None):
+def format_command(name: str, argument: float | None = None, node: int | None = None) -> bytes:
     """The request bytes: ``[node]NAME[argument]`` + CR, e.g. ``format_command('U', -120)``."""
     if not name.isalpha():
         raise DriveConfigError(f'a command name is letters only, got {name!r}')
@@ -130,7 +132,7 @@ def format_command(name, argument=None, node=None):
     return text.encode('ascii') + CR
 
 
-def decode_status(ost):
+def decode_status(ost: int) -> list[str]:
     """Names of the set OST bits of :data:`OST_BITS`."""
     return [name for bit, name in OST_BITS.items() if ost >> bit & 1]
 
@@ -145,7 +147,7 @@ class LinkStats:
     last_rtt: float = 0.0
     rtts: list = field(default_factory=list)
 
-    def take_rtts(self):
+    def take_rtts(self) -> list[float]:
         """The round trips since the last call (and forget them)."""
         out, self.rtts = self.rtts, []
         return out
@@ -159,7 +161,7 @@ class FaulhaberClient:
     :param retries: how many times a timed-out request is sent again (the issue: once).
     """
 
-    def __init__(self, port, node=None, retries=1):
+    def __init__(self, port: Any, node: int | None = None, retries: int = 1) -> None:
         self.port = port
         self.node = node
         self.retries = int(retries)
@@ -178,7 +180,7 @@ class FaulhaberClient:
             return None
         return raw[:-2].decode('ascii', errors='replace')
 
-    def exchange(self, request, stale=None):
+    def exchange(self, request: bytes, stale: Callable[[str], bool] | None = None) -> str:
         """Send one request (bytes with CR) and return its reply text (without CR LF).
 
         :param stale: a predicate on a reply that marks it as the late answer of an earlier
@@ -206,7 +208,7 @@ class FaulhaberClient:
                            f'{self.retries + 1} attempts; check the baud rate, the cable and '
                            f'that the drive is powered')
 
-    def settle(self, rounds=3):
+    def settle(self, rounds: int = 3) -> None:
         """After a timeout: wait until no byte has come for one read timeout of the port,
         dropping what comes (the late answers of the timed-out requests), at most ``rounds``
         timeouts long. Without it a drive that stalled past the timeout and then answered
@@ -221,7 +223,7 @@ class FaulhaberClient:
             self.stats.stale += 1
             self._io(self.port.reset_input_buffer)
 
-    def discard_stale(self):
+    def discard_stale(self) -> None:
         """Drop bytes waiting before a request: a reply that came after its timeout would
         otherwise be read as the answer to the next request."""
         if self._io(getattr, self.port, 'in_waiting', 0):
@@ -234,7 +236,7 @@ class FaulhaberClient:
             raise DriveErrorReply(request.decode('ascii').strip(), reply)
         return reply
 
-    def command(self, name, argument=None):
+    def command(self, name: str, argument: float | None = None) -> None:
         """A command that is not a query: the drive (in ANSW2) must answer OK."""
         request = format_command(name, argument, self.node)
         reply = self._check(request, self.exchange(request, stale=_is_integer))
@@ -242,7 +244,7 @@ class FaulhaberClient:
             raise DriveProtocolError(f'expected OK to {request.decode("ascii").strip()!r}, '
                                      f'got {reply!r} (is the drive in ANSW2?)')
 
-    def query_text(self, name):
+    def query_text(self, name: str) -> str:
         """A query whose answer is text (VER, GTYP)."""
         request = format_command(name, None, self.node)
         return self._check(request, self.exchange(request)).strip()
@@ -256,13 +258,13 @@ class FaulhaberClient:
                                      f'{request.decode("ascii").strip()!r}, got {reply!r} '
                                      f'(noise on the line?)') from None
 
-    def query(self, name):
+    def query(self, name: str) -> int:
         """An integer query (POS, GN, GRC, OST, TEM, ...)."""
         request = format_command(name, None, self.node)
         return self._integer(request, self._check(request, self.exchange(request,
                                                                          stale=_is_ok)))
 
-    def query_many(self, names, pipeline=False):
+    def query_many(self, names: Sequence[str], pipeline: bool = False) -> list[int]:
         """Several integer queries; with ``pipeline`` all requests go out before the first
         reply is read (one drive on the line answers in order). A timeout in a pipelined batch
         falls back to one request at a time, each with its own retry."""
@@ -272,7 +274,7 @@ class FaulhaberClient:
         self.discard_stale()
         t0 = time.monotonic()
         self._io(self.port.write, b''.join(requests))
-        replies = []
+        replies: list[str] = []
         skip = 1
         while len(replies) < len(requests):
             reply = self._read_reply()
@@ -364,49 +366,50 @@ class MotorModel:
     # --- joint <-> motor --------------------------------------------------------------------
 
     @property
-    def joint_per_motor_current(self):
+    def joint_per_motor_current(self) -> float:
         """Joint torque per motor ampere, kM N eta (N m/A)."""
         return self.torque_constant * self.gear_ratio * self.gear_efficiency
 
-    def current_for_torque(self, tau_joint):
+    def current_for_torque(self, tau_joint: float) -> float:
         """Motor current (A) that makes ``tau_joint`` (N m) at the joint."""
         return tau_joint / self.joint_per_motor_current
 
-    def torque_for_current(self, current):
+    def torque_for_current(self, current: float) -> float:
         """Joint torque (N m) of motor current ``current`` (A)."""
         return current * self.joint_per_motor_current
 
-    def voltage_for_current(self, current, motor_rpm):
+    def voltage_for_current(self, current: float, motor_rpm: float) -> float:
         """Terminal voltage (V) that drives ``current`` at motor speed ``motor_rpm``:
         U = R i + kE n (steady state; the electrical time constant L/R is neglected)."""
         return self.resistance * current + self.back_emf_constant * motor_rpm
 
-    def current_for_voltage(self, voltage, motor_rpm):
+    def current_for_voltage(self, voltage: float, motor_rpm: float) -> float:
         """Motor current (A) at terminal voltage ``voltage``: i = (U - kE n) / R."""
         return (voltage - self.back_emf_constant * motor_rpm) / self.resistance
 
-    def joint_angle(self, counts):
+    def joint_angle(self, counts: float) -> float:
         """Joint angle (rad) of an encoder position in motor counts."""
         return 2.0 * math.pi * counts / (self.encoder_counts * self.gear_ratio)
 
-    def joint_rate(self, motor_rpm):
+    def joint_rate(self, motor_rpm: float) -> float:
         """Joint rate (rad/s) of a motor speed (rpm)."""
         return motor_rpm * RPM_TO_RAD_S / self.gear_ratio
 
-    def motor_rpm(self, joint_rate):
+    def motor_rpm(self, joint_rate: float) -> float:
         return joint_rate * self.gear_ratio / RPM_TO_RAD_S
 
-    def u_value(self, voltage):
+    def u_value(self, voltage: float) -> int:
         """The U argument (integer) for a terminal voltage, clamped to the supply."""
         v = min(self.supply_voltage, max(-self.supply_voltage, voltage))
         return int(round(v / self.supply_voltage * self.voltage_full_scale))
 
-    def voltage_of(self, u_value):
+    def voltage_of(self, u_value: int) -> float:
         return u_value * self.supply_voltage / self.voltage_full_scale
 
     # --- the torque command -----------------------------------------------------------------
 
-    def command(self, tau_joint, motor_rpm, strategy='voltage'):
+    def command(self, tau_joint: float, motor_rpm: float,
+                strategy: str = 'voltage') -> 'MotorCommand':
         """The drive command for a wanted joint torque at the measured motor speed.
 
         Clamps the torque to ``torque_limit`` and the current to ``peak_current``; in the
@@ -456,8 +459,8 @@ class MotorCommand:
     torque: float
     current: float
     voltage: float
-    u: int
-    limit_and_speed: tuple
+    u: int | None
+    limit_and_speed: tuple[int, int] | None
     limited: tuple
 
 
@@ -486,8 +489,13 @@ class DriveCycle:
     :param pipeline: send the cycle's queries in one batch (:meth:`FaulhaberClient.query_many`).
     """
 
-    def __init__(self, client, model, strategy='voltage', joint_offset=0.0, read_current=True,
-                 pipeline=False):
+    _last_speed: int | None
+    _last_limit: tuple[int, int] | None
+    last_command: MotorCommand | None
+
+    def __init__(self, client: FaulhaberClient, model: MotorModel, strategy: str = 'voltage',
+                 joint_offset: float = 0.0, read_current: bool = True,
+                 pipeline: bool = False) -> None:
         if strategy not in STRATEGIES:
             raise DriveConfigError(f'torque_strategy must be one of {STRATEGIES}, got '
                                    f'{strategy!r}')
@@ -499,7 +507,7 @@ class DriveCycle:
         self._last_limit = None
         self.last_command = None
 
-    def configure(self):
+    def configure(self) -> str:
         """Answer mode, a check that the drive answers, disabled, encoder, limits, mode.
 
         Returns the drive's version string.
@@ -516,11 +524,11 @@ class DriveCycle:
         self._last_speed = None
         return version
 
-    def enable(self):
+    def enable(self) -> None:
         self.client.command('EN')
         self.zero()
 
-    def zero(self):
+    def zero(self) -> None:
         """Zero output: U0, or V0 with the configured current limits back."""
         if self.strategy == 'voltage':
             self.client.command('U', 0)
@@ -531,7 +539,7 @@ class DriveCycle:
             self._last_speed = 0
         self.last_command = None
 
-    def disable(self):
+    def disable(self) -> None:
         self.zero()
         self.client.command('DI')
 
@@ -547,7 +555,7 @@ class DriveCycle:
             self.client.command(name, value)
         self._last_limit = (lcc_ma, lpc_ma)
 
-    def read(self):
+    def read(self) -> Reading:
         # POS last: it is the reading the law acts on most, so it should be the freshest when
         # the cycle publishes (each exchange costs ~1.4 ms at 115200 baud).
         names = (['GRC'] if self.read_current else []) + ['GN', 'POS']
@@ -562,13 +570,13 @@ class DriveCycle:
         return Reading(counts, rpm, current_ma, self.joint_offset + m.joint_angle(counts),
                        m.joint_rate(rpm), m.torque_for_current(current_ma / 1000.0))
 
-    def send(self, tau_joint, motor_rpm):
+    def send(self, tau_joint: float, motor_rpm: float) -> MotorCommand:
         """Command ``tau_joint`` (N m) at the measured ``motor_rpm``; returns the command."""
         cmd = self.model.command(tau_joint, motor_rpm, self.strategy)
         if cmd.u is not None:
             self.client.command('U', cmd.u)
         else:
-            ma, speed = cmd.limit_and_speed
+            ma, speed = cast(tuple[int, int], cmd.limit_and_speed)
             self._send_limit(ma, ma)
             if speed != self._last_speed:
                 self.client.command('V', speed)
@@ -576,7 +584,7 @@ class DriveCycle:
         self.last_command = cmd
         return cmd
 
-    def bytes_per_cycle(self):
+    def bytes_per_cycle(self) -> int:
         """Bytes on the wire per cycle with typical replies (for the baud-rate bound)."""
         # requests: 'POS\r' 4, 'GN\r' 3, 'GRC\r' 4, 'U-12345\r' 8; replies: '-123456\r\n' 9,
         # '-1234\r\n' 7, '-1234\r\n' 7, 'OK\r\n' 4.

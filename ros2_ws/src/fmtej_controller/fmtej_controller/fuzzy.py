@@ -42,8 +42,10 @@ L2 = 0.01 m/s for e', L1 = 0.1 m/s^2 and L2 = 0.2 m/s^2 for e'' (see
 :func:`breakpoints_for_reading`, which also gives reading 'a').
 """
 
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 import math
+from typing import Any
 
 ERROR_TERMS = ('EN', 'EP')
 """Fuzzy sets of the error e (m), in the row order of Table 3."""
@@ -157,7 +159,7 @@ class FuzzyParams:
                 f'output_spread must be in (0, 1], got {self.output_spread!r}')
 
 
-def breakpoints_for_reading(reading='b'):
+def breakpoints_for_reading(reading: str = 'b') -> dict[str, float]:
     """Rate and acceleration breakpoints for one reading of the paper's rig values.
 
     The paper (section 4) says: "L1 and L2 in Fig. 2 for rate and acceleration of error are
@@ -228,7 +230,7 @@ def _expand(pair, n):
     return tuple(memberships)
 
 
-def error_memberships(e, L):
+def error_memberships(e: float, L: float) -> tuple[float, float]:
     """Memberships (EN, EP) of the error ``e`` (m) with breakpoint ``L`` (m).
 
     EN is 1 for e <= -L and falls linearly to 0 at e = +L; EP = 1 - EN.
@@ -236,7 +238,7 @@ def error_memberships(e, L):
     return _expand(_error_pair(e, L), 2)
 
 
-def four_set_memberships(x, L1, L2):
+def four_set_memberships(x: float, L1: float, L2: float) -> tuple[float, float, float, float]:
     """Memberships (BN, N, P, BP) of x in the four rate or acceleration sets.
 
     Used for e' (m/s; RBN, RN, RP, RBP) and e'' (m/s^2; ABN, AN, AP, ABP). BN is 1 for
@@ -250,7 +252,7 @@ def four_set_memberships(x, L1, L2):
     return _expand(_four_pair(x, L1, L2), 4)
 
 
-def output_memberships(x, lo, hi, spread):
+def output_memberships(x: float, lo: float, hi: float, spread: float) -> tuple[float, float]:
     """Memberships (N, P) of the output value x on the universe [lo, hi].
 
     N is 1 at lo and falls linearly to 0 at lo + spread * (hi - lo), then stays 0; P is 0 up to
@@ -263,7 +265,7 @@ def output_memberships(x, lo, hi, spread):
     return n, p
 
 
-def membership_breakpoints(params):
+def membership_breakpoints(params: FuzzyParams) -> dict[str, tuple[float, ...]]:
     """Every breakpoint of every membership function, per variable.
 
     The piecewise-linear membership functions are linear between consecutive breakpoints, so a
@@ -288,7 +290,7 @@ def membership_breakpoints(params):
 
 # --- defuzzification -----------------------------------------------------------------------
 
-def output_centroid(lo, hi, spread):
+def output_centroid(lo: float, hi: float, spread: float) -> Callable[[float, float], float]:
     """Exact centroid of the aggregated output set, as a function of the two activations.
 
     Builds ``centroid(wN, wP)``: the centroid over [lo, hi] of the aggregate
@@ -409,7 +411,7 @@ class FuzzyGainTuner:
     :param params: :class:`FuzzyParams`; the defaults are the paper's rig values (reading 'b').
     """
 
-    def __init__(self, params=None):
+    def __init__(self, params: FuzzyParams | None = None) -> None:
         if params is None:
             params = FuzzyParams()
         if not isinstance(params, FuzzyParams):
@@ -421,7 +423,7 @@ class FuzzyGainTuner:
         self._d1 = output_centroid(p.d1_range[0], p.d1_range[1], p.output_spread)
         self._d2 = output_centroid(p.d2_range[0], p.d2_range[1], p.output_spread)
 
-    def evaluate(self, e, de, dde):
+    def evaluate(self, e: float, de: float, dde: float) -> tuple[float, float]:
         """Gain modifiers (D1, D2) for one control step.
 
         :param e: task-space error x_d - x (m).
@@ -444,7 +446,7 @@ class FuzzyGainTuner:
         d1 = self._d1(*_fire(self._d1_rules[kr][ka], r0, r1, a0, a1))
         return d1, self._d2(*_fire(self._d2_rules[0][kr], en, ep, r0, r1))
 
-    def evaluate_with_memberships(self, e, de, dde):
+    def evaluate_with_memberships(self, e: float, de: float, dde: float) -> dict[str, Any]:
         """Slow, explicit evaluation for debugging and plots: all 24 rules, every membership.
 
         Fires every rule of Tables 2 and 3 (not only the neighbouring ones the fast path
@@ -460,7 +462,7 @@ class FuzzyGainTuner:
         mu_e = dict(zip(ERROR_TERMS, error_memberships(e, p.L)))
         mu_de = dict(zip(RATE_TERMS, four_set_memberships(de, p.L1_rate, p.L2_rate)))
         mu_dde = dict(zip(ACCEL_TERMS, four_set_memberships(dde, p.L1_accel, p.L2_accel)))
-        result = {'e': mu_e, 'de': mu_de, 'dde': mu_dde}
+        result: dict[str, Any] = {'e': mu_e, 'de': mu_de, 'dde': mu_dde}
         for name, table, rows, cols in (('D1', D1_RULES, mu_de, mu_dde),
                                         ('D2', D2_RULES, mu_e, mu_de)):
             activation = dict.fromkeys(OUTPUT_TERMS, 0.0)

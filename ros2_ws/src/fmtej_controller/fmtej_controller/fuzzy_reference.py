@@ -58,7 +58,8 @@ class SkfuzzyReference:
         (output_points - 1), about 1e-9 for the default and output_spread = 1.
     """
 
-    def __init__(self, params=None, output_points=20001):
+    def __init__(self, params: fuzzy.FuzzyParams | None = None,
+                 output_points: int = 20001) -> None:
         self.params = fuzzy.FuzzyParams() if params is None else params
         p = self.params
         bp = fuzzy.membership_breakpoints(p)
@@ -101,7 +102,7 @@ class SkfuzzyReference:
         # cache=False would also rebuild the rule order with networkx after every call).
         self.simulation = ctrl.ControlSystemSimulation(self.system)
 
-    def evaluate(self, e, de, dde):
+    def evaluate(self, e: float, de: float, dde: float) -> tuple[float, float]:
         """(D1, D2) for the error e (m), rate de (m/s) and acceleration dde (m/s^2).
 
         Inputs are clipped to the antecedent universes; the sets are flat there, so this is the

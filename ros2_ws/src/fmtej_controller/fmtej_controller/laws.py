@@ -23,10 +23,12 @@ the defaults.
 Hot path: floats and short lists, no numpy, about 10-20 us per step for the 2-link rig.
 """
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 import math
+from typing import Any, TypeAlias
 
-from fmtej_controller.arm import dynamics_lists, task_terms_lists
+from fmtej_controller.arm import dynamics_lists, PlanarArm, task_terms_lists
 from fmtej_controller.effective import (effective_jacobian_mass_free_lists, effective_terms_lists,
                                         task_space_inertia_lists)
 from fmtej_controller.fuzzy import breakpoints_for_reading, FuzzyGainTuner, FuzzyParams
@@ -56,6 +58,9 @@ and rig case 2, section 5 from branch -1). The data chose 'b' over the more lite
 INTERNAL_NAMES = ('e', 'de', 'dde', 'D1', 'D2', 'kI_eff', 'kD_eff', 'kt', 'tau_hat',
                   'integral', 'integral_cmd', 'ja_eff')
 """Per-task-coordinate internals every law reports (NaN where a law has no such term)."""
+
+Reference: TypeAlias = tuple[Sequence[float], Sequence[float], Sequence[float]]
+"""What a law tracks at one instant: (x_d, x_d', x_d''), each m values (m, m/s, m/s^2)."""
 
 
 class ControlConfigError(ValueError):
@@ -220,7 +225,7 @@ RIG_OPTIONS = dict(rate_discretisation='exact', integral_form='integral_of_gaine
 """What ``fmtej_rig`` changes in the literal fuzzy MTEJ with integrator, each argued with the
 measurements behind it in docs/control-laws.md ('Through the rig's loop')."""
 
-_PRESETS = {
+_PRESETS: dict[str, dict[str, Any]] = {
     'open_loop': dict(law='open_loop', ki=0.0, use_memory=False),
     'tej': dict(law='tej', ki=0.0, use_memory=False),
     'mtej': dict(law='mtej', ki=0.0),
@@ -231,7 +236,7 @@ _PRESETS = {
 }
 
 
-def law_config(name, **overrides):
+def law_config(name: str, **overrides: Any) -> LawConfig:
     """The configuration of a named law (Table 4 gains; :data:`VARIANT_NAMES` with their
     options), with field overrides."""
     if name not in _PRESETS:
@@ -244,17 +249,18 @@ def law_config(name, **overrides):
 
 # --- the paper's equations, one function each -------------------------------------------------
 
-def soft_switch_gain(e, de, e_max, de_max):
+def soft_switch_gain(e: float, de: float, e_max: float, de_max: float) -> float:
     """kt_ii = exp(-(|e_i|/e_max_i + |e'_i|/e'_max_i)), eq. (10)."""
     return math.exp(-(abs(e) / e_max + abs(de) / de_max))
 
 
-def fuzzy_tuned_gains(d1, d2, ki, kd):
+def fuzzy_tuned_gains(d1: float, d2: float, ki: float, kd: float) -> tuple[float, float]:
     """kI~ = (0.5 + D1) kI and kD~ = (1 + D2) kD, eq. (13)."""
     return (0.5 + d1) * ki, (1.0 + d2) * kd
 
 
-def task_force(e, de, integral, tau_prev, kp, kd, ki, kt):
+def task_force(e: float, de: float, integral: float, tau_prev: float, kp: float, kd: float,
+               ki: float, kt: float) -> float:
     """tau^ = kP e + kD e' + kI int e dt + kt tau^_{t-dt} for one task coordinate.
 
     Eq. (12) with the fuzzy gains of eq. (13) substituted for kD and kI; eq. (11) with fixed
@@ -263,7 +269,7 @@ def task_force(e, de, integral, tau_prev, kp, kd, ki, kt):
     return kp * e + kd * de + ki * integral + kt * tau_prev
 
 
-def sampled_damping_gain(kd, inertia, dt):
+def sampled_damping_gain(kd: float, inertia: float, dt: float) -> float:
     """The damping gain for a force held over dt: ``(H^/dt) (1 - exp(-kd dt / H^))`` (N s/m).
 
     A free task-space inertia H^ (eq. 8) under the continuous damper kd slows from v to
@@ -278,7 +284,8 @@ def sampled_damping_gain(kd, inertia, dt):
     return kd if x < 1e-9 else inertia / dt * -math.expm1(-x)
 
 
-def continuous_memory(memory, p, kt, dt, time_constant):
+def continuous_memory(memory: float, p: float, kt: float, dt: float,
+                      time_constant: float) -> float:
     """The memory term of eq. (9) in continuous time: ``T M' = kt (P + M) - M`` over dt.
 
     Eq. (9) adds ``M_k = kt tau^_{k-1} = kt (P_{k-1} + M_{k-1})`` per control step, so what it
@@ -294,7 +301,7 @@ def continuous_memory(memory, p, kt, dt, time_constant):
     return target + (memory - target) * math.exp(-leak * dt / time_constant)
 
 
-def transpose_torque(ja, tau_hat):
+def transpose_torque(ja: Sequence[Sequence[float]], tau_hat: Sequence[float]) -> list[float]:
     """tau_a = Ja~^T tau^, eq. (6): ja is m rows of a entries, tau_hat m entries."""
     if len(tau_hat) == 1:
         f = tau_hat[0]
@@ -302,7 +309,7 @@ def transpose_torque(ja, tau_hat):
     return [sum(row[j] * f for row, f in zip(ja, tau_hat)) for j in range(len(ja[0]))]
 
 
-def low_pass_coefficient(cutoff_hz, dt):
+def low_pass_coefficient(cutoff_hz: float, dt: float) -> float:
     """Smoothing factor of a first-order low-pass sampled at dt: exact for a held input."""
     if cutoff_hz <= 0:
         return 1.0
@@ -334,7 +341,7 @@ def _solve_transpose(ja, tau):
     return out
 
 
-def check_transpose_arm(arm, jacobian):
+def check_transpose_arm(arm: PlanarArm, jacobian: str) -> None:
     """Raise ControlConfigError unless eq. (6) and the chosen Ja~ form apply to ``arm``."""
     if arm.m != arm.a:
         raise ControlConfigError(
@@ -344,7 +351,9 @@ def check_transpose_arm(arm, jacobian):
         effective_jacobian_mass_free_lists(arm, [0.0] * arm.n)  # raises if inapplicable
 
 
-def measure_task(arm, jacobian, q, qd):
+def measure_task(arm: PlanarArm, jacobian: str, q: Sequence[float], qd: Sequence[float]
+                 ) -> tuple[list[float], list[float], tuple[float, ...], tuple[float, ...],
+                            Sequence[Sequence[float]], float]:
     """Validated joint state and the task terms every law starts from.
 
     :param jacobian: ``'model'`` (eq. 5) or ``'mass_free'``.
@@ -362,14 +371,15 @@ def measure_task(arm, jacobian, q, qd):
         raise MeasurementError('joint measurement is not finite (NaN or inf)')
     xs, J, ja_flat = task_terms_lists(arm, q)
     if jacobian == 'mass_free':
-        ja = effective_jacobian_mass_free_lists(arm, q)
+        ja: Sequence[Sequence[float]] = effective_jacobian_mass_free_lists(arm, q)
     else:
         ja = [ja_flat] if m == 1 else [ja_flat[i * na:(i + 1) * na] for i in range(m)]
     det = ja[0][0] if m == 1 else _determinant(ja)
     return q, qd, xs, J, ja, det
 
 
-def task_error(x_d, xd_d, xs, J, qd):
+def task_error(x_d: Sequence[float], xd_d: Sequence[float], xs: Sequence[float],
+               J: Sequence[float], qd: Sequence[float]) -> tuple[list[float], list[float]]:
     """e = x_d - x and e' = x_d' - J q' per task coordinate (m, m/s); J flat m*n."""
     n = len(qd)
     e, de = [], []
@@ -382,7 +392,8 @@ def task_error(x_d, xd_d, xs, J, qd):
     return e, de
 
 
-def actuate(ja, tau_hat, limit, alpha, filtered):
+def actuate(ja: Sequence[Sequence[float]], tau_hat: Sequence[float], limit: float, alpha: float,
+            filtered: list[float]) -> tuple[list[float], list[float]]:
     """Joint command from a task force: eq. (6), saturation at +-limit, then the low-pass.
 
     ``filtered`` (a values) is the filter state, updated in place. Returns (tau, tau_raw).
@@ -423,14 +434,16 @@ class TaskSpaceController:
     The same object runs in the offline simulation, the plant node and on the rig.
     """
 
-    def __init__(self, arm, config=None):
+    _de_prev: list[float] | None
+
+    def __init__(self, arm: PlanarArm, config: LawConfig | None = None) -> None:
         if config is None:
             config = LawConfig()
         self.arm = arm
         self.retune(config)
         self.reset()
 
-    def retune(self, config):
+    def retune(self, config: LawConfig) -> None:
         """Switch to ``config`` (same arm) keeping the state: integral, memory, filters.
 
         This is how a node applies a live gain change without a bump.
@@ -452,14 +465,14 @@ class TaskSpaceController:
                          or config.rest_error_m > 0)
 
     @property
-    def name(self):
+    def name(self) -> str:
         return self.config.law
 
-    def with_config(self, **changes):
+    def with_config(self, **changes: Any) -> 'TaskSpaceController':
         """A new controller for the same arm with some configuration fields changed."""
         return TaskSpaceController(self.arm, replace(self.config, **changes))
 
-    def reset(self):
+    def reset(self) -> None:
         """Clear the integral, the tau^ memory, the e'' estimator and the command filter."""
         m, a = self.arm.m, self.arm.a
         self._integral = [0.0] * m
@@ -531,7 +544,8 @@ class TaskSpaceController:
                 memory_state[i] = mem
             tau_hat[i] = p + mem
 
-    def compute(self, q, qd, reference, dt=None):
+    def compute(self, q: Sequence[float], qd: Sequence[float], reference: Reference,
+                dt: float | None = None) -> ControlOutput:
         """One control step.
 
         :param q: measured joint angles, n values (rad), active and passive.
@@ -613,6 +627,6 @@ class TaskSpaceController:
         return ControlOutput(tau, tau_raw, internals, degenerate, status, list(xs), list(x_d))
 
 
-def make_controller(arm, name, **overrides):
+def make_controller(arm: PlanarArm, name: str, **overrides: Any) -> TaskSpaceController:
     """A :class:`TaskSpaceController` for a named law with the paper's gains and overrides."""
     return TaskSpaceController(arm, law_config(name, **overrides))

@@ -25,10 +25,11 @@ are argued in docs/control-laws.md ('Through the rig's loop').
 """
 
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass
 import math
 
-from fmtej_controller.arm import dynamics_lists, rk4_lists
+from fmtej_controller.arm import dynamics_lists, PlanarArm, rk4_lists
 
 
 class ObserverConfigError(ValueError):
@@ -91,7 +92,7 @@ class ObserverConfig:
                                       f'{self.max_gap_s!r}')
 
 
-def correction_share(dt, tau):
+def correction_share(dt: float, tau: float) -> float:
     """Share of an innovation taken in after dt seconds with time constant tau (s): 1 for
     tau = 0 (trust the sample), else ``1 - exp(-dt / tau)``."""
     if tau <= 0.0:
@@ -110,7 +111,11 @@ class StateObserver:
     joint has been sampled once.
     """
 
-    def __init__(self, arm, config=None):
+    _first: list[tuple[float, float, float] | None]
+    _pending: list[tuple[float, tuple[int, ...], list[float], list[float]]]
+    _commands: deque[tuple[float, list[float]]]
+
+    def __init__(self, arm: PlanarArm, config: ObserverConfig | None = None) -> None:
         self.arm = arm
         self.config = config if config is not None else ObserverConfig()
         n = arm.n
@@ -119,7 +124,7 @@ class StateObserver:
                          for j in range(n)]
         self.reset()
 
-    def reset(self):
+    def reset(self) -> None:
         """Forget everything: the next samples start a new estimate."""
         n = self.arm.n
         self._first = [None] * n          # joint -> (stamp, q, qd) until initialised
@@ -134,7 +139,7 @@ class StateObserver:
 
     # --- inputs ----------------------------------------------------------------------------
 
-    def command(self, u, t):
+    def command(self, u: Sequence[float], t: float) -> None:
         """The command ``u`` (N m per active joint) computed at ``t`` (s); it acts from
         ``t + horizon_s``. One equal to the last is no change and is not kept (the model's
         integration is then not split at it)."""
@@ -143,7 +148,8 @@ class StateObserver:
         if u != last:
             self._commands.append((t + self.config.horizon_s, u))
 
-    def sample(self, joints, q, qd, stamp):
+    def sample(self, joints: Sequence[int], q: Sequence[float], qd: Sequence[float],
+               stamp: float) -> None:
         """A measurement of ``joints`` (indices) taken at ``stamp`` (s): q (rad), qd (rad/s)."""
         for j in joints:
             self._latest[j] = max(self._latest[j], stamp)
@@ -251,7 +257,7 @@ class StateObserver:
         if commands and commands[0][0] <= t:
             self._u0 = commands.popleft()[1]
 
-    def estimate(self, now):
+    def estimate(self, now: float) -> tuple[list[float], list[float]] | None:
         """The joint state (q, qd) predicted to ``now + horizon_s``, or None before every
         joint has been sampled once, and when ``now`` lies more than ``max_gap_s`` from the
         anchor (the caller then has only the samples themselves)."""
@@ -271,6 +277,6 @@ class StateObserver:
         return x[:n], x[n:]
 
     @property
-    def disturbance(self):
+    def disturbance(self) -> list[float]:
         """The torque disturbance estimate per active joint (N m)."""
         return list(self._d)

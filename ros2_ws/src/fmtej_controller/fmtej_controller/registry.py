@@ -5,9 +5,14 @@ The runner, the benchmarks and (later) the controller node build controllers onl
 """
 
 import dataclasses
+from typing import Any, TYPE_CHECKING
 
+from fmtej_controller.arm import PlanarArm
 from fmtej_controller.laws import (ControlConfigError, LAW_NAMES, law_config, LawConfig,
                                    TaskSpaceController, VARIANT_NAMES)
+
+if TYPE_CHECKING:
+    from fmtej_controller.ann import AdaptiveNeuralController, AnnConfig
 
 CONTROLLER_NAMES = LAW_NAMES + VARIANT_NAMES + ('ann',)
 """The paper's six laws, the fuzzy MTEJ as the rig runs it (``fmtej_rig``), then the adaptive
@@ -22,7 +27,7 @@ def _ann():
     return ann
 
 
-def config_class(name):
+def config_class(name: str) -> 'type[LawConfig] | type[AnnConfig]':
     """The configuration dataclass of controller ``name``."""
     if name == 'ann':
         return _ann().AnnConfig
@@ -31,19 +36,20 @@ def config_class(name):
     raise ControlConfigError(f'unknown controller {name!r}; choose from {CONTROLLER_NAMES}')
 
 
-def config_fields(name):
+def config_fields(name: str) -> set[str]:
     """Names of the configuration fields of controller ``name``."""
     return {f.name for f in dataclasses.fields(config_class(name)) if f.init}
 
 
-def controller_config(name, **overrides):
+def controller_config(name: str, **overrides: Any) -> Any:
     """The configuration of a named controller with the paper's values, plus overrides."""
     if config_class(name) is LawConfig:
         return law_config(name, **overrides)
     return _ann().ann_config(**overrides)
 
 
-def build_controller(arm, config):
+def build_controller(arm: PlanarArm, config: 'LawConfig | AnnConfig'
+                     ) -> 'TaskSpaceController | AdaptiveNeuralController':
     """A controller object (``reset()``, ``compute(q, qd, reference)``) for ``config``."""
     if isinstance(config, LawConfig):
         return TaskSpaceController(arm, config)

@@ -8,32 +8,37 @@ samples it differences (their stamps), not between the ticks that picked them up
 :class:`InputGuard` keeps a flood of measurements from taking the node's time.
 """
 
+from collections.abc import Callable, Mapping, Sequence
 import math
 import time
-from typing import NamedTuple
+from typing import Any, NamedTuple, TYPE_CHECKING
 
 from fmtej_controller.observer import StateObserver
 
+if TYPE_CHECKING:
+    from fmtej_controller.ann import AdaptiveNeuralController
+    from fmtej_controller.laws import ControlOutput, Reference, TaskSpaceController
 
-def time_to_ns(t):
+
+def time_to_ns(t: float) -> int:
     """Seconds as integer nanoseconds, the resolution of a ROS stamp."""
     return int(round(t * 1e9))
 
 
-def ns_to_time(ns):
+def ns_to_time(ns: int) -> float:
     """Integer nanoseconds as seconds: the one conversion the controller node (stamps and its
     clock) and the offline runner (its ticks and sample stamps) share, so that a graph in
     lockstep computes from the very same floats as the offline run."""
     return ns * 1e-9
 
 
-def at_stamp_resolution(t):
+def at_stamp_resolution(t: float) -> float:
     """Seconds rounded to whole nanoseconds, as a ROS stamp or clock carries them (the offline
     runner's times, so that it computes from the floats the controller node reads)."""
     return ns_to_time(time_to_ns(t))
 
 
-def stamp_to_ns(stamp):
+def stamp_to_ns(stamp: Any) -> int:
     """A ROS stamp (``sec``, ``nanosec``) as integer nanoseconds (plain ints, also from the
     numpy fields of a deserialised bag message, where ``sec * 10**9`` would overflow)."""
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
@@ -44,7 +49,8 @@ class SampleRefused(ValueError):
     says what was wrong. The caller commands zero and says why."""
 
 
-def step_dt(period, now, last_step, sample=None, last_sample=None):
+def step_dt(period: float, now: float, last_step: float | None, sample: float | None = None,
+            last_sample: float | None = None) -> float:
     """The dt (s) a control step integrates over.
 
     The elapsed time, not the nominal period: a timer that drops a tick (sim time on a busy
@@ -89,7 +95,13 @@ class SampledController:
         ``fresh_samples_only: false``).
     """
 
-    def __init__(self, controller, period, fresh_only=True):
+    stamps: list[float | None]
+    _last_stamp: float | None
+    _last_step: float | None
+    _refused: float | None
+
+    def __init__(self, controller: 'TaskSpaceController | AdaptiveNeuralController',
+                 period: float, fresh_only: bool = True) -> None:
         self.controller = controller
         self.period = period
         self.fresh_only = fresh_only
@@ -100,7 +112,7 @@ class SampledController:
         self.horizon = observer.horizon_s if observer is not None else 0.0
         self.reset()
 
-    def reset(self):
+    def reset(self) -> None:
         """Forget the samples and the law's state (integral, memory, filters, observer)."""
         n = self.controller.arm.n
         self.q, self.qd = [math.nan] * n, [math.nan] * n
@@ -112,7 +124,8 @@ class SampledController:
         if self.observer is not None:
             self.observer.reset()
 
-    def observe(self, joints, q, qd, stamp):
+    def observe(self, joints: Sequence[int], q: Sequence[float], qd: Sequence[float],
+                stamp: float) -> None:
         """A delivered sample of ``joints`` (indices) taken at ``stamp`` (s)."""
         for j, qj, qdj in zip(joints, q, qd):
             self.q[j], self.qd[j], self.stamps[j] = qj, qdj, stamp
@@ -120,19 +133,20 @@ class SampledController:
             self.observer.sample(joints, q, qd, stamp)
 
     @property
-    def active_stamp(self):
+    def active_stamp(self) -> float | None:
         """Stamp of the newest sample of the active joints (the oldest of them), or None."""
         stamps = [self.stamps[j] for j in self._active]
         return None if None in stamps else min(stamps)
 
-    def due(self):
+    def due(self) -> bool:
         """True when every joint has been heard from and a fresh active sample has come."""
         stamp = self.active_stamp
         if None in self.stamps or stamp == self._refused:
             return False
         return not self.fresh_only or stamp != self._last_stamp
 
-    def step(self, now, reference_at, max_dt=math.inf):
+    def step(self, now: float, reference_at: 'Callable[[float], Reference]',
+             max_dt: float = math.inf) -> 'ControlOutput':
         """One law step at ``now`` (s); ``reference_at(t)`` gives (x_d, x_d', x_d'') at t.
 
         :param max_dt: the longest time the law may integrate over in one step (s): the stale
@@ -174,12 +188,12 @@ class SampledController:
             self.observer.command(out.tau, now)
         return out
 
-    def commanded(self, tau, now):
+    def commanded(self, tau: Sequence[float], now: float) -> None:
         """A command sent at ``now`` without a law step (a hold's zero)."""
         if self.observer is not None:
             self.observer.command(tau, now)
 
-    def restart(self):
+    def restart(self) -> None:
         """The next step is a first one (dt = the period): after a hold."""
         self._last_stamp = self._last_step = None
 
@@ -208,7 +222,10 @@ class InputGuard:
     ``clock``: a monotonic clock in seconds.
     """
 
-    def __init__(self, limit, burst_s=0.05, clock=time.monotonic):
+    _seq: int | None
+
+    def __init__(self, limit: float, burst_s: float = 0.05,
+                 clock: Callable[[], float] = time.monotonic) -> None:
         self.limit, self.burst_s, self._clock = float(limit), float(burst_s), clock
         self.received = self.dropped = self.skipped = 0
         self._tokens = self.limit * self.burst_s
@@ -216,7 +233,7 @@ class InputGuard:
         self._seq = None
         self._window = (self._at, 0, 0, 0)     # (time, received, dropped, skipped)
 
-    def admit(self, sequence=None):
+    def admit(self, sequence: int | None = None) -> bool:
         """Whether to take this message (``sequence``: its publication sequence number)."""
         if sequence is not None:
             if self._seq is not None and sequence > self._seq + 1:
@@ -236,7 +253,7 @@ class InputGuard:
         self.received += 1
         return True
 
-    def window(self):
+    def window(self) -> InputWindow:
         """The :class:`InputWindow` since the last call (or since the guard was made)."""
         now, (then, received, dropped, skipped) = self._clock(), self._window
         self._window = (now, self.received, self.dropped, self.skipped)
@@ -248,7 +265,7 @@ class InputGuard:
                            self.limit > 0.0 and (dropped > 0 or published_hz > self.limit))
 
 
-def input_report(guards):
+def input_report(guards: Mapping[str, InputGuard]) -> tuple[dict[str, float], list[str]]:
     """The /diagnostics figures of the input guards ``{topic: InputGuard}`` since the last
     call: ``({key: value}, [one warning per flooded topic])``, keys ``<topic>_published_hz``,
     ``_taken_hz``, ``_dropped`` and ``_not_taken`` with '/' in the topic made '_'."""

@@ -20,6 +20,7 @@ time when the node uses it), ``steady()`` a monotonic clock (s).
 """
 
 from collections import deque
+from collections.abc import Sequence
 import math
 from typing import Any, Callable, NamedTuple
 
@@ -28,7 +29,7 @@ import numpy as np
 from fmtej_controller.arm import task_position
 from fmtej_controller.laws import MeasurementError
 from fmtej_controller.sampling import ns_to_time, SampleRefused
-from fmtej_controller.trajectories import (Constant, ExponentialStep, TaskTrajectory)
+from fmtej_controller.trajectories import (Constant, ExponentialStep, TaskTrajectory, Vector)
 
 HOLD_REPEAT_S = 0.02
 """While holding, the zero command is repeated this often (s, steady clock), not at every
@@ -99,7 +100,7 @@ class ReferenceSource:
         """The reference from ``initial`` to ``target`` (m) as eq. (29), at ``rate`` (1/s)."""
         return TaskTrajectory((ExponentialStep(final=target, rate=rate, initial=initial),))
 
-    def at(self, t: float):
+    def at(self, t: float) -> tuple[Vector, Vector, Vector]:
         """(x_d, x_d', x_d'') at node time ``t`` (s), once started."""
         if self._trajectory is None or self._start is None:
             raise RuntimeError('the reference starts at the first measurement')
@@ -156,7 +157,8 @@ class Supervisor:
 
     # --- inputs ----------------------------------------------------------------------------
 
-    def store(self, names, positions, velocities, stamp_ns: int) -> None:
+    def store(self, names: Sequence[str], positions: Sequence[float],
+              velocities: Sequence[float], stamp_ns: int) -> None:
         """One joint message: its names, positions (rad), rates (rad/s) and stamp (ns)."""
         now = self.clock()
         self.last_input = self.steady()
@@ -178,7 +180,7 @@ class Supervisor:
         sample = self.samples.get(self.joint_names[joint])
         return -1 if sample is None else sample[4]
 
-    def sample_of(self, joint: int):
+    def sample_of(self, joint: int) -> tuple[float, float, float, float, int]:
         """(position, velocity, receive time, stamp s, stamp ns) of joint ``joint``'s newest
         sample."""
         return self.samples[self.joint_names[joint]]
@@ -192,7 +194,7 @@ class Supervisor:
 
     # --- the tick --------------------------------------------------------------------------
 
-    def measurement(self, now: float):
+    def measurement(self, now: float) -> tuple[tuple[list[float], list[float]] | None, str]:
         """(q, qd) of every joint at node time ``now``, or (None, why there is none)."""
         q, qd = [], []
         for name in self.joint_names:
@@ -291,7 +293,7 @@ class LockstepTicks:
     def __init__(self) -> None:
         self.pending: tuple[int, int, int, int] | None = None
 
-    def offer(self, data) -> str | None:
+    def offer(self, data: Sequence[int]) -> str | None:
         """Keep the tick ``data``; a warning instead when it is not four values."""
         if len(data) != 4:
             return (f'ignoring a sim/lockstep message of {len(data)} values: need [tick, '

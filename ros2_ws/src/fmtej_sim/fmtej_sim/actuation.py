@@ -9,6 +9,7 @@ one plant period for the torque on the arm. Pure code: no ROS.
 """
 
 from collections import deque
+from collections.abc import Sequence
 import threading
 import time
 
@@ -26,12 +27,12 @@ class ActuationDelays:
         self._sample_time = None
         self._lock = threading.Lock()
 
-    def sample(self, now=None):
+    def sample(self, now: float | None = None) -> None:
         """A measurement went out at ``now`` (default: the monotonic clock)."""
         with self._lock:
             self._sample_time = time.monotonic() if now is None else now
 
-    def command(self, now=None):
+    def command(self, now: float | None = None) -> None:
         """A command arrived at ``now``; the first after a sample records the delay."""
         now = time.monotonic() if now is None else now
         with self._lock:
@@ -39,7 +40,7 @@ class ActuationDelays:
                 self._delays.append(now - self._sample_time)
                 self._sample_time = None
 
-    def take(self):
+    def take(self) -> list[float]:
         """The delays recorded since the last call (s), oldest first; the store is emptied."""
         with self._lock:
             out = list(self._delays)
@@ -47,9 +48,9 @@ class ActuationDelays:
         return out
 
 
-def delay_summary(delays):
+def delay_summary(delays: Sequence[float]) -> dict[str, float]:
     """{key: value} for /diagnostics: count, and p50/p90/max (ms) when there are any."""
-    out = {'actuation_delays': len(delays)}
+    out: dict[str, float] = {'actuation_delays': len(delays)}
     if delays:
         p50, p90 = np.percentile(np.asarray(delays), [50, 90])
         out.update(actuation_delay_p50_ms=1e3 * p50, actuation_delay_p90_ms=1e3 * p90,

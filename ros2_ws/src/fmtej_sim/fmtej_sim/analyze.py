@@ -26,21 +26,24 @@ For each bag it writes ``DIR/<bag>/timeseries.csv``, ``metrics.json`` (the metri
 """
 
 import argparse
+from collections.abc import Callable, Collection, Mapping, Sequence
 import dataclasses
 import json
 import math
 from pathlib import Path
 import sys
+from typing import Any
 import warnings
 
 import numpy as np
 from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.typesys import get_typestore, Stores
 
+from fmtej_controller.arm import PlanarArm
 from fmtej_controller.laws import LawConfig
 from fmtej_controller.metrics import compute_metrics, MetricsError, summary_table
 from fmtej_controller.sampling import stamp_to_ns
-from fmtej_controller.trajectories import PAPER_TRAJECTORIES
+from fmtej_controller.trajectories import PAPER_TRAJECTORIES, TaskTrajectory
 from fmtej_sim.experiment import write_timeseries
 from fmtej_sim.scenario import METRIC_OPTIONS
 
@@ -77,7 +80,7 @@ class BagTopics:
     counts: dict
 
 
-def bag_folder(path):
+def bag_folder(path: str | Path) -> Path:
     """The rosbag2 folder of ``path``: the folder itself, or the folder of a storage file."""
     path = Path(path)
     if path.is_file() and (path.parent / 'metadata.yaml').is_file():
@@ -88,7 +91,8 @@ def bag_folder(path):
     return path
 
 
-def match_topic(recorded, name, namespace=None):
+def match_topic(recorded: Collection[str], name: str,
+                namespace: str | None = None) -> str | None:
     """The recorded topic that is our topic ``name``, or ``None``.
 
     :param recorded: topic names in the bag (absolute, e.g. ``'/fmtej/reference'``).
@@ -111,7 +115,7 @@ def match_topic(recorded, name, namespace=None):
     return found[0] if found else None
 
 
-def read_bag(path, namespace=None):
+def read_bag(path: str | Path, namespace: str | None = None) -> BagTopics:
     """Read the messages of our topics from one bag.
 
     :param path: bag folder (or its storage file).
@@ -129,8 +133,8 @@ def read_bag(path, namespace=None):
                 topic = match_topic(recorded, name, namespace)
                 if topic is not None:
                     ours[topic] = name
-            messages = {name: [] for name in TOPICS}
-            counts = {}
+            messages: dict[str, list[tuple[int, Any]]] = {name: [] for name in TOPICS}
+            counts: dict[str, int] = {}
             for conn in reader.connections:
                 counts[conn.topic] = counts.get(conn.topic, 0) + conn.msgcount
             wanted = [c for c in reader.connections if c.topic in ours]
@@ -146,7 +150,8 @@ def _stamp_ns(msg):
     return stamp_to_ns(msg.header.stamp)
 
 
-def match_by_order(source_recv, ref_recv, after, window=ALIGN_WINDOW):
+def match_by_order(source_recv: np.ndarray, ref_recv: np.ndarray, after: bool,
+                   window: int = ALIGN_WINDOW) -> np.ndarray:
     """The message of a stamp-less topic that belongs to each reference, by count and order.
 
     The controller sends one command just before and one debug just after each reference. The
@@ -183,7 +188,9 @@ def match_by_order(source_recv, ref_recv, after, window=ALIGN_WINDOW):
     return index
 
 
-def rebuild_series(topics, arm=None, trajectory=None):
+def rebuild_series(topics: BagTopics, arm: PlanarArm | None = None,
+                   trajectory: TaskTrajectory | None = None
+                   ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """The time series of one run, as the columns of ``fmtej-experiment``'s timeseries.csv.
 
     From ``fmtej/state`` (the controller node's stamped per-step message,
@@ -216,7 +223,7 @@ def _controller_status(topics):
     return controller, status
 
 
-def state_series(topics):
+def state_series(topics: BagTopics) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """One row per control step, from the controller's ``fmtej/state`` messages.
 
     Each message carries the step's command, reference, end-effector, node time and internals
@@ -264,7 +271,9 @@ def state_series(topics):
     return cols, info
 
 
-def truth_series(topics, state, info, arm, trajectory):
+def truth_series(topics: BagTopics, state: Mapping[str, np.ndarray], info: Mapping[str, Any],
+                 arm: PlanarArm, trajectory: TaskTrajectory
+                 ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """One row per plant step of a simulated graph, with the true error, as offline.
 
     ``t`` is the plant's time (the ``sim/ground_truth`` stamps); ``y`` the task coordinate of
@@ -323,7 +332,7 @@ def truth_series(topics, state, info, arm, trajectory):
     return cols, info
 
 
-def legacy_series(topics):
+def legacy_series(topics: BagTopics) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """The time series of a bag of the separate controller topics (before fmtej/state).
 
     :param topics: :class:`BagTopics` of one bag.
@@ -409,7 +418,10 @@ def _labelled(msg, label):
     return math.nan
 
 
-def bag_metrics(cols, info, trajectory=None, options=None, torque_limit=None, ja_min=None):
+def bag_metrics(cols: Mapping[str, np.ndarray], info: Mapping[str, Any],
+                trajectory: TaskTrajectory | None = None,
+                options: Mapping[str, float] | None = None, torque_limit: float | None = None,
+                ja_min: float | None = None) -> tuple[dict[str, Any], str]:
     """The metrics of one bag, under the keys ``fmtej-experiment`` writes.
 
     :param cols: columns of :func:`rebuild_series`.
@@ -460,7 +472,7 @@ def bag_metrics(cols, info, trajectory=None, options=None, torque_limit=None, ja
     return metrics, source
 
 
-def plant_arm(params_file):
+def plant_arm(params_file: str | Path) -> PlanarArm:
     """The plant's arm of a graph run, from its ``params.yaml`` (fmtej-graph writes it): the
     ``fmtej_plant`` node's preset and plant_overrides."""
     import yaml
@@ -477,8 +489,11 @@ def plant_arm(params_file):
                        f'({exc})') from None
 
 
-def analyze_bag(path, out_dir, name, trajectory_name=None, options=None, torque_limit=None,
-                ja_min=None, namespace=None, plots=True, arm=None):
+def analyze_bag(path: str | Path, out_dir: str | Path, name: str,
+                trajectory_name: str | None = None, options: Mapping[str, float] | None = None,
+                torque_limit: float | None = None, ja_min: float | None = None,
+                namespace: str | None = None, plots: bool = True,
+                arm: PlanarArm | None = None) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """Analyse one bag and write ``out_dir/name/``: timeseries.csv, metrics.json, plots.
 
     :param path: bag folder (or its storage file).
@@ -505,6 +520,7 @@ def analyze_bag(path, out_dir, name, trajectory_name=None, options=None, torque_
     folder = Path(out_dir) / name
     folder.mkdir(parents=True, exist_ok=True)
     write_timeseries(folder / 'timeseries.csv', cols)
+    record: dict[str, Any]
     record = {'bag': str(path), 'controller': info['controller'] or name,
               'trajectory': trajectory_name, 'metrics': metrics,
               'analysis': {'torque_source': source, 'torque_limit_nm': torque_limit,
@@ -524,7 +540,7 @@ def analyze_bag(path, out_dir, name, trajectory_name=None, options=None, torque_
     return cols, record
 
 
-def bag_names(paths):
+def bag_names(paths: Sequence[str | Path]) -> list[str]:
     """One label per bag: its folder name, with the parent folder added where two collide."""
     names = [bag_folder(p).resolve().name for p in paths]
     out = []
@@ -539,7 +555,8 @@ def bag_names(paths):
     return out
 
 
-def analyze(paths, out_dir, plots=True, log=print, **kwargs):
+def analyze(paths: Sequence[str | Path], out_dir: str | Path, plots: bool = True,
+            log: Callable[[str], object] = print, **kwargs: Any) -> dict[str, dict[str, Any]]:
     """Analyse every bag; with several, also write the comparison. Returns name -> record.
 
     :param kwargs: passed to :func:`analyze_bag`.
@@ -573,7 +590,7 @@ def analyze(paths, out_dir, plots=True, log=print, **kwargs):
     return records
 
 
-def build_parser():
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog='fmtej-analyze',
         description='Rebuild the time series of fmtej runs from rosbag2 bags (the recorder '
@@ -608,7 +625,7 @@ def build_parser():
     return parser
 
 
-def main(argv=None):
+def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     options = {'transient_s': args.transient, 'final_window_s': args.final_window,
                'torque_window_s': args.torque_window}

@@ -20,20 +20,21 @@ class CountingPort:
         self.port = port
         self.written = self.read = 0
 
-    def write(self, data):
+    def write(self, data: bytes) -> int | None:
         self.written += len(data)
         return self.port.write(data)
 
-    def read_until(self, expected):
+    def read_until(self, expected: bytes) -> bytes:
         data = self.port.read_until(expected)
         self.read += len(data)
         return data
 
-    def reset_input_buffer(self):
+    def reset_input_buffer(self) -> None:
         self.port.reset_input_buffer()
 
 
-def bench(baud, cycles, latency, pipeline, read_current, spin_motor=True):
+def bench(baud: int, cycles: int, latency: float, pipeline: bool, read_current: bool,
+          spin_motor: bool = True) -> dict[str, float]:
     import serial
     from fmtej_controller.faulhaber import DriveCycle, FaulhaberClient, MotorModel
     from fmtej_sim.faulhaber_emulator import FaulhaberEmulator
@@ -71,7 +72,7 @@ def bench(baud, cycles, latency, pipeline, read_current, spin_motor=True):
                 exchanges=len(rtts) / cycles)
 
 
-def main(argv=None):
+def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog='fmtej-bench-drive', description=__doc__.split('\n')[0])
     parser.add_argument('--baud', type=int, nargs='+', default=[115200, 9600])
     parser.add_argument('--cycles', type=int, default=300,

@@ -24,6 +24,7 @@ processes).
 """
 
 import argparse
+from collections.abc import Sequence
 import itertools
 import sys
 import time
@@ -57,7 +58,8 @@ def _target(column):
     return f'{op} {value:g}'
 
 
-def measure(executor, rate_hz, seconds, trigger='timer', prefix=(), controller='fmtej_rig'):
+def measure(executor: str, rate_hz: float, seconds: float, trigger: str = 'timer',
+            prefix: Sequence[str] = (), controller: str = 'fmtej_rig') -> dict[str, float]:
     """{diagnostic key: float} of one run, or raise RuntimeError with the nodes' output.
     ``prefix``: the command both nodes run under (:func:`fmtej_sim.graph.realtime_prefix`'s,
     for SCHED_FIFO)."""
@@ -69,11 +71,11 @@ def measure(executor, rate_hz, seconds, trigger='timer', prefix=(), controller='
 
     if controller == ECHO:
         status_name = 'fmtej_echo'
-        controller = start_node('fmtej_sim', 'echo_node', ['-p', f'executor:={executor}'],
-                                prefix=prefix)
+        proc = start_node('fmtej_sim', 'echo_node', ['-p', f'executor:={executor}'],
+                          prefix=prefix)
     else:
         status_name = 'fmtej_controller'
-        controller = start_node('fmtej_controller', 'controller_node', [
+        proc = start_node('fmtej_controller', 'controller_node', [
             '-p', f'executor:={executor}', '-p', f'control_rate_hz:={rate_hz}',
             '-p', f'trigger:={trigger}', '-p', f'controller:={controller}'], prefix=prefix)
     plant = start_node('fmtej_sim', 'plant_node', ['-p', 'sim_time:=false',
@@ -83,7 +85,8 @@ def measure(executor, rate_hz, seconds, trigger='timer', prefix=(), controller='
     context = Context()
     rclpy.init(context=context)
     node = rclpy.create_node('fmtej_bench_graph', context=context)
-    last, plant_steps = {}, []
+    last: dict[str, str] = {}
+    plant_steps: list[tuple[float, int]] = []
 
     def on_diagnostics(msg):
         for status in msg.status:
@@ -96,24 +99,24 @@ def measure(executor, rate_hz, seconds, trigger='timer', prefix=(), controller='
 
     node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics,
                              QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
+    spinner = SingleThreadedExecutor(context=context)
+    spinner.add_node(node)
     try:
         # Warm up until the loop runs, then measure over a fresh window of ``seconds``.
         deadline = time.monotonic() + 30.0
         while not last:
-            if time.monotonic() > deadline or controller.poll() is not None:
-                raise RuntimeError('the loop did not start:\n' + stop_process(controller)
+            if time.monotonic() > deadline or proc.poll() is not None:
+                raise RuntimeError('the loop did not start:\n' + stop_process(proc)
                                    + stop_process(plant))
-            executor.spin_once(timeout_sec=0.1)
+            spinner.spin_once(timeout_sec=0.1)
         end = time.monotonic() + seconds
         while time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.1)
+            spinner.spin_once(timeout_sec=0.1)
     finally:
-        executor.shutdown()
+        spinner.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=context)
-        stop_process(controller)
+        stop_process(proc)
         stop_process(plant)
     figures = {key: float(value) for key, value in last.items() if key != 'controller'}
     if len(plant_steps) >= 2:     # the plant's own step rate over the measuring window
@@ -122,7 +125,7 @@ def measure(executor, rate_hz, seconds, trigger='timer', prefix=(), controller='
     return figures
 
 
-def main(argv=None):
+def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog='fmtej-bench-graph', description=__doc__.split('\n')[0])
     parser.add_argument('--executors', nargs='+', default=[e for e in EXECUTORS if e != 'auto'],
                         choices=EXECUTORS)
@@ -141,11 +144,12 @@ def main(argv=None):
                         '(chrt -f N, 1-99; needs root or CAP_SYS_NICE), as a rig runs its '
                         'control loop')
     args = parser.parse_args(argv)
-    prefix = ()
+    prefix: tuple[str, ...] = ()
     if args.realtime_priority is not None:
-        prefix, why = realtime_prefix(args.realtime_priority)
-        if why is not None:
+        chrt, why = realtime_prefix(args.realtime_priority)
+        if chrt is None:
             parser.error(f'--realtime-priority: {why}')
+        prefix = chrt
     print('controller node beside a real-time 1 kHz plant node (rig arm, ideal loop), '
           'figures from the controller\'s /diagnostics (last 2000 steps)'
           + ('' if args.realtime_priority is None else
@@ -154,10 +158,10 @@ def main(argv=None):
           + ' '.join(f'{c:>{_width(c)}s}' for c in COLUMNS))
     print(f'{"target (1 kHz)":27s} {"":8s} {"":>8s} ' + ' '.join(
         f'{_target(c):>{_width(c)}s}' for c in COLUMNS))
-    runs = itertools.product(args.controllers, args.executors, args.triggers, args.rates)
+    grid = itertools.product(args.controllers, args.executors, args.triggers, args.rates)
     # The echo has no timer and no rate of its own: one row per executor, on the samples.
     runs = dict.fromkeys((c, e, 'sample', 1000.0) if c == ECHO else (c, e, t, r)
-                         for c, e, t, r in runs)
+                         for c, e, t, r in grid)
     for controller, executor, trigger, rate in runs:
         row = f'{controller:10s} {executor:16s} {trigger:8s} {rate:8.0f} '
         try:

@@ -23,7 +23,7 @@ def _per_call_us(fn, calls):
     return (time.perf_counter() - start) / calls * 1e6
 
 
-def main(argv=None):
+def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog='fmtej-bench-sim', description=__doc__.split('\n')[0])
     parser.add_argument('--scenario', default='case2')
     parser.add_argument('--controller', default='fmtej')
@@ -33,13 +33,13 @@ def main(argv=None):
     args = parser.parse_args(argv)
 
     try:
-        scenario = load_scenario(args.scenario)
+        source = load_scenario(args.scenario)
         if args.plant:
-            scenario['plant'] = args.plant
+            source['plant'] = args.plant
         for assignment in args.overrides:
-            apply_override(scenario, assignment)
-        scenario['controllers'] = [args.controller]
-        scenario = parse(scenario)
+            apply_override(source, assignment)
+        source['controllers'] = [args.controller]
+        scenario = parse(source)
     except ScenarioError as exc:
         print(f'fmtej-bench-sim: {exc}', file=sys.stderr)
         return 2

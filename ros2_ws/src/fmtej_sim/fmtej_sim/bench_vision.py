@@ -13,14 +13,17 @@ by reason, and the processing time per frame (one process; OpenCV's own threads 
 """
 
 import argparse
+from collections.abc import Mapping
 import math
 import sys
 import time
+from typing import Any
 
 import cv2
 import numpy as np
 
 from fmtej_sim.calibrate_sim import rig_camera
+from fmtej_sim.camera import Camera
 from fmtej_vision.angles import ArmGeometry, wrap_angle
 from fmtej_vision.calibrate import calibrate_image, DEFAULT_TARGET
 from fmtej_vision.errors import FrameRejected
@@ -31,7 +34,8 @@ CONDITIONS = dict(noise_sigma=2.0, blur_sigma_px=0.7, motion_blur=True, gain_jit
                   lighting_gradient=0.2)
 
 
-def simulated_setup(preset='rig', seed=0, **changes):
+def simulated_setup(preset: str = 'rig', seed: int = 0,
+                    **changes: Any) -> tuple[Camera, VisionPipeline]:
     """(camera, pipeline): a simulated camera and a pipeline calibrated from its target frame
     (the same steps as ``fmtej-calibrate-sim``)."""
     camera = rig_camera(preset, seed, **changes)
@@ -40,13 +44,16 @@ def simulated_setup(preset='rig', seed=0, **changes):
     return camera, VisionPipeline(calib, ArmGeometry(camera.lengths))
 
 
-def run_benchmark(frames=2000, preset='rig', seed=0, elbow_limit=3.0, max_rate=3.0,
-                  conditions=None):
+def run_benchmark(frames: int = 2000, preset: str = 'rig', seed: int = 0,
+                  elbow_limit: float = 3.0, max_rate: float = 3.0,
+                  conditions: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Figures of the benchmark as a dict (errors in rad, times in s); see the module doc."""
     camera, pipeline = simulated_setup(preset, seed, **(CONDITIONS if conditions is None
                                                         else conditions))
     rng = np.random.default_rng(seed + 1)
-    errors, refused, spent, rendering, fractions = [], {}, 0.0, 0.0, []
+    errors, spent, rendering = [], 0.0, 0.0
+    refused: dict[str, int] = {}
+    fractions: list[float] = []
     cpu = 0.0
     for _ in range(frames):
         q = np.array([rng.uniform(-math.pi, math.pi), rng.uniform(-elbow_limit, elbow_limit)])
@@ -78,7 +85,7 @@ def run_benchmark(frames=2000, preset='rig', seed=0, elbow_limit=3.0, max_rate=3
                 min_area_fraction=pipeline.min_area_fraction)
 
 
-def main(argv=None):
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog='fmtej-bench-vision', description=__doc__.split('\n')[0])
     ap.add_argument('--frames', type=int, default=2000)
     ap.add_argument('--preset', default='rig', help='fmtej_sim camera preset')

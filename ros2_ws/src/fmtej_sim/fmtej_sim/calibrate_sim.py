@@ -13,6 +13,7 @@ that the rig's vision package does not depend on it.
 import argparse
 import math
 import sys
+from typing import Any
 
 import cv2
 import numpy as np
@@ -20,16 +21,17 @@ import numpy as np
 from fmtej_sim.camera import Camera, camera_params, CameraConfigError
 from fmtej_sim.presets import build_plant, preset_dict
 from fmtej_vision.calibrate import calibrate_image, common_arguments, target_points
-from fmtej_vision.calibration import write_calibration
+from fmtej_vision.calibration import Calibration, write_calibration
 from fmtej_vision.errors import VisionError
 
 
-def rig_camera(preset, seed=0, **changes):
+def rig_camera(preset: str, seed: int = 0, **changes: Any) -> Camera:
     """A simulated camera of ``preset`` over the rig's arm."""
     return Camera(camera_params(preset, seed=seed, **changes), build_plant(preset_dict('rig')).arm)
 
 
-def mapping_error_mm(calib, camera, radius=0.8, samples=2000):
+def mapping_error_mm(calib: Calibration, camera: Camera, radius: float = 0.8,
+                     samples: int = 2000) -> np.ndarray:
     """Errors (mm) of the calibration's pixel-to-plane mapping against the camera's true
     projection at random points of the disc of ``radius`` (m) the arm reaches."""
     rng = np.random.default_rng(1)
@@ -40,7 +42,7 @@ def mapping_error_mm(calib, camera, radius=0.8, samples=2000):
     return np.linalg.norm(mapped - truth, axis=1) * 1e3
 
 
-def main(argv=None):
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog='fmtej-calibrate-sim', description=__doc__.split('\n')[0])
     common_arguments(ap)
     ap.add_argument('--camera-preset', default='rig', help='fmtej_sim camera preset')

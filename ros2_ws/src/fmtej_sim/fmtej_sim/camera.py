@@ -25,11 +25,14 @@ Timing: ``fps`` and ``latency_s`` (mid-exposure to the image's arrival) are carr
 node that publishes the frames; :meth:`render` draws the state it is given.
 """
 
+from collections.abc import Sequence
 from dataclasses import dataclass, fields, replace
 import math
+from typing import Any, Self
 
 import cv2
 import numpy as np
+import numpy.typing as npt
 
 MARKER_NAMES = ('base', 'elbow', 'tip')
 # BGR colours of the markers (saturated, so chroma = max - min channel is high; the links and
@@ -134,16 +137,16 @@ class CameraParams:
         object.__setattr__(self, 'occlusions', occ)
 
     @property
-    def camera_matrix(self):
+    def camera_matrix(self) -> np.ndarray:
         """K (3, 3), pixels."""
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
 
     @property
-    def distortion(self):
+    def distortion(self) -> np.ndarray:
         """OpenCV distortion vector (5,) = k1, k2, p1, p2, k3."""
         return np.array([self.k1, self.k2, self.p1, self.p2, self.k3])
 
-    def with_changes(self, **changes):
+    def with_changes(self, **changes: Any) -> Self:
         return replace(self, **changes)
 
 
@@ -159,7 +162,7 @@ CAMERA_PRESETS = {
 }
 
 
-def camera_params(preset='rig', **changes):
+def camera_params(preset: str = 'rig', **changes: Any) -> CameraParams:
     """:class:`CameraParams` of a preset of :data:`CAMERA_PRESETS`, with field overrides."""
     if preset not in CAMERA_PRESETS:
         raise CameraConfigError(f'unknown camera preset {preset!r}; choose one of '
@@ -179,7 +182,7 @@ def _rotation(yaw, pitch, roll):
     return Rz @ down @ Rx @ Ry
 
 
-def marker_positions(lengths, q):
+def marker_positions(lengths: Sequence[float], q: npt.ArrayLike) -> np.ndarray:
     """Work-plane positions (..., 3, 2) of base, elbow and tip (m) for angles q (..., 2) rad."""
     q = np.asarray(q, dtype=float)
     t1 = q[..., 0]
@@ -263,11 +266,11 @@ class Camera:
     # --- geometry ----------------------------------------------------------------------------
 
     @property
-    def period_s(self):
+    def period_s(self) -> float:
         """Time between frames (s), 1 / fps."""
         return 1.0 / self.params.fps
 
-    def camera_info_fields(self):
+    def camera_info_fields(self) -> dict[str, Any]:
         """The fields of a sensor_msgs/CameraInfo for this camera (plumb_bob model):
         dict(width, height, distortion_model, d, k, r, p)."""
         K = self.K
@@ -277,11 +280,11 @@ class Camera:
                     k=[float(v) for v in K.ravel()], r=[float(v) for v in np.eye(3).ravel()],
                     p=[float(v) for v in P.ravel()])
 
-    def plane_to_ideal_homography(self):
+    def plane_to_ideal_homography(self) -> np.ndarray:
         """H (3, 3) mapping work-plane (x, y, 1) in m to ideal (undistorted) pixels."""
         return self._H_plane_to_ideal.copy()
 
-    def project(self, points_xy, distort=True):
+    def project(self, points_xy: npt.ArrayLike, distort: bool = True) -> np.ndarray:
         """Pixels (N, 2) of work-plane points (N, 2) m; ``distort``: through the lens model."""
         pts = np.asarray(points_xy, dtype=float).reshape(-1, 2)
         obj = np.column_stack([pts, np.zeros(len(pts))])
@@ -289,7 +292,7 @@ class Camera:
         px, _ = cv2.projectPoints(obj, self.rvec, self.tvec, self.K, D)
         return px.reshape(-1, 2)
 
-    def marker_pixels(self, q):
+    def marker_pixels(self, q: npt.ArrayLike) -> np.ndarray:
         """Exact pixels (3, 2) [u, v] of base, elbow, tip centres in the rendered image."""
         return self.project(marker_positions(self.lengths, q))
 
@@ -414,7 +417,7 @@ class Camera:
         t = np.linspace(-0.5, 0.5, count) * p.exposure_s
         return q[None, :] + t[:, None] * qd[None, :]
 
-    def render(self, q, qd=None):
+    def render(self, q: npt.ArrayLike, qd: npt.ArrayLike | None = None) -> np.ndarray:
         """One frame (height, width, 3) uint8 BGR of the arm at joint angles q (2,) rad.
 
         :param qd: joint rates (2,) rad/s for motion blur over ``exposure_s`` (q is the
@@ -438,7 +441,8 @@ class Camera:
         extra = max(width, 2.0 * self.params.marker_radius_m * self._scale_px_per_m((0, 0)))
         return self._finish(img, self._dirty_box(xy.reshape(-1, 2), extra))
 
-    def render_points(self, points_xy, colour=MARKER_COLOURS['tip']):
+    def render_points(self, points_xy: npt.ArrayLike,
+                      colour: tuple[int, int, int] = MARKER_COLOURS['tip']) -> np.ndarray:
         """A frame of reference markers (a calibration target) at work-plane points (N, 2) m,
         all of one BGR colour, no arm: what ``fmtej-calibrate-sim`` calibrates from."""
         pts = np.asarray(points_xy, dtype=float).reshape(1, -1, 2)
@@ -448,7 +452,7 @@ class Camera:
         return self._finish(img, self._dirty_box(pts.reshape(-1, 2), extra))
 
 
-def image_fields(frame):
+def image_fields(frame: np.ndarray) -> dict[str, Any]:
     """The fields of a sensor_msgs/Image for a frame (H, W, 3) BGR or (H, W) grey uint8:
     dict(height, width, encoding, is_bigendian, step, data) with data as bytes."""
     frame = np.ascontiguousarray(frame)

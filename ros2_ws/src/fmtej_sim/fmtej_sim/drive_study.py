@@ -16,8 +16,12 @@ mm) of each seed and their mean. docs/drive.md quotes the table of
 """
 
 import argparse
+from typing import Any, TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from fmtej_sim.plant import PlantParams
 
 
 Q0 = (-0.68, 1.57)           # the HIL test's start (rad)
@@ -25,7 +29,7 @@ FILTER_HZ = 100.0            # the law's command low-pass, as in the nodes' defa
 PLANT_DT = 1e-3
 
 
-def case2_law(period):
+def case2_law(period: float) -> tuple[Any, 'PlantParams']:
     """The fmtej law of case 2 on the rig preset at ``period`` s, and the plant parameters."""
     from fmtej_controller.registry import build_controller
     from fmtej_sim.presets import build_plant, loop_preset, preset_dict
@@ -39,8 +43,10 @@ def case2_law(period):
     return build_controller(params.arm, parse(scenario).config('fmtej')), params
 
 
-def lockstep(period=1e-3, sample_period=None, delay=0.0, serial_line=False, speed_delay=0.0,
-             seed=0, duration=20.0, baud=115200):
+def lockstep(period: float = 1e-3, sample_period: float | None = None, delay: float = 0.0,
+             serial_line: bool = False, speed_delay: float = 0.0, seed: int = 0,
+             duration: float = 20.0,
+             baud: int = 115200) -> tuple[float, list[tuple[float, float]]]:
     """One lockstep run of case 2; returns (steady-state error m, [(commanded, reported joint
     torque N m) per cycle] through the serial line, else empty).
 
@@ -53,7 +59,7 @@ def lockstep(period=1e-3, sample_period=None, delay=0.0, serial_line=False, spee
         :class:`fmtej_sim.faulhaber_emulator.EmulatedRig`).
     """
     import serial
-    from fmtej_controller.faulhaber import DriveCycle, FaulhaberClient, MotorModel
+    from fmtej_controller.faulhaber import DriveCycle, FaulhaberClient, MotorModel, Reading
     from fmtej_controller.trajectories import PAPER_TRAJECTORIES
     from fmtej_sim.faulhaber_emulator import EmulatedRig, FaulhaberEmulator
     from fmtej_sim.plant import Plant
@@ -67,7 +73,7 @@ def lockstep(period=1e-3, sample_period=None, delay=0.0, serial_line=False, spee
     errors, efforts = [], []
     emulator = FaulhaberEmulator(baud=baud).start() if serial_line else None
     try:
-        if serial_line:
+        if emulator is not None:
             rig = EmulatedRig(plant, emulator.drive, speed_delay)
             port = serial.serial_for_url(emulator.path, baudrate=baud, timeout=0.2)
             cycle = DriveCycle(FaulhaberClient(port), MotorModel(continuous_current=3.5),
@@ -75,7 +81,7 @@ def lockstep(period=1e-3, sample_period=None, delay=0.0, serial_line=False, spee
             cycle.configure()
             cycle.enable()
         tau, pending = 0.0, []
-        reading = None
+        reading: Reading | None = None
         for k in range(int(round(duration / PLANT_DT))):
             t = k * PLANT_DT
             if k % every == 0:
@@ -89,13 +95,13 @@ def lockstep(period=1e-3, sample_period=None, delay=0.0, serial_line=False, spee
                 pending.append((k + lag, out.tau[0], reading))
             while pending and pending[0][0] <= k:
                 _, tau, at = pending.pop(0)
-                if serial_line:
+                if at is not None:
                     cycle.send(tau, at.motor_rpm)
             if serial_line:
                 rig.step(PLANT_DT)
             else:
                 plant.step([tau], PLANT_DT)
-        if serial_line:
+        if emulator is not None:
             cycle.disable()
             if emulator.drive.enabled:
                 raise RuntimeError('the emulated drive is still enabled after DI')
@@ -107,7 +113,7 @@ def lockstep(period=1e-3, sample_period=None, delay=0.0, serial_line=False, spee
     return float(np.mean(np.abs(e[e[:, 0] >= duration - 2.0, 1]))), efforts
 
 
-def main(argv=None):
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog='fmtej-study-drive', description=__doc__.split(
         '\n\n')[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('--seeds', type=int, default=6, help='plant noise seeds per line')

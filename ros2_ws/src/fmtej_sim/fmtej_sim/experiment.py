@@ -11,6 +11,7 @@ For every controller it writes ``DIR/<controller>/timeseries.csv``, ``metrics.js
 """
 
 import argparse
+from collections.abc import Callable, Iterable, Mapping, Sequence
 import csv
 import gc
 import json
@@ -18,25 +19,30 @@ import math
 from pathlib import Path
 import sys
 import time
+from typing import Any
 
 import numpy as np
 
-from fmtej_controller.arm import kinematics_lists
+from fmtej_controller.arm import kinematics_lists, PlanarArm
 from fmtej_controller.laws import ControlOutput, INTERNAL_NAMES
 from fmtej_controller.registry import CONTROLLER_NAMES
 from fmtej_controller.metrics import compute_metrics, summary_table
 from fmtej_controller.sampling import at_stamp_resolution, SampledController
+from fmtej_controller.trajectories import TaskTrajectory
 from fmtej_sim.loop import SensorLoop
-from fmtej_sim.plant import Plant, PlantDiverged
+from fmtej_sim.plant import Plant, PlantDiverged, PlantParams
 from fmtej_sim.presets import loop_names
-from fmtej_sim.scenario import apply_override, builtin_names, load_scenario, parse, ScenarioError
+from fmtej_sim.scenario import (apply_override, builtin_names, load_scenario, parse, Scenario,
+                                ScenarioError)
 
 
 def _suffixes(names, count):
     return [''] if count == 1 else [f'_{name}' for name in names]
 
 
-def run_closed_loop(params, controller, trajectory, q0, qd0, dt, duration, seed=0):
+def run_closed_loop(params: PlantParams, controller: Any, trajectory: TaskTrajectory,
+                    q0: Sequence[float], qd0: Sequence[float], dt: float, duration: float,
+                    seed: int = 0) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """Simulate one closed loop and return its time series as numpy columns.
 
     The loop is the rig's (:class:`fmtej_sim.loop.SensorLoop`, from the timing fields of
@@ -144,7 +150,9 @@ def run_closed_loop(params, controller, trajectory, q0, qd0, dt, duration, seed=
     return cols, info
 
 
-def run_metrics(cols, arm, trajectory, options, torque_limit):
+def run_metrics(cols: Mapping[str, np.ndarray], arm: PlanarArm, trajectory: TaskTrajectory,
+                options: Mapping[str, float],
+                torque_limit: float | Sequence[float] | None) -> dict[str, float | None]:
     """The metrics of :func:`fmtej_controller.metrics.compute_metrics` for task coordinate 0,
     plus the effective-Jacobian figures that tell whether the null motion lost the task.
 
@@ -174,7 +182,7 @@ def run_metrics(cols, arm, trajectory, options, torque_limit):
     return metrics
 
 
-def write_timeseries(path, cols):
+def write_timeseries(path: str | Path, cols: Mapping[str, np.ndarray]) -> None:
     """Write columns as CSV with a header row (full float precision)."""
     names = list(cols)
     data = np.column_stack([cols[k] for k in names])
@@ -184,7 +192,8 @@ def write_timeseries(path, cols):
         writer.writerows(data.tolist())
 
 
-def simulate(scenario, name):
+def simulate(scenario: Scenario,
+             name: str) -> tuple[dict[str, np.ndarray], dict[str, Any], PlantParams, Any]:
     """Run controller ``name`` on a :class:`fmtej_sim.scenario.Scenario` (:func:`parse`'s):
     (columns, metrics, params, controller).
 
@@ -213,7 +222,7 @@ CONTROLLER_FILES = ('timeseries.csv', 'metrics.json', 'plot.png', 'fuzzy_interna
 """What :func:`run_scenario` writes in a controller's folder."""
 
 
-def prepare_out(out_dir):
+def prepare_out(out_dir: str | Path) -> Path:
     """The output folder, emptied of an earlier run's files, before anything is simulated.
 
     A folder that holds only what an earlier ``fmtej-experiment`` wrote there (its summary
@@ -248,7 +257,9 @@ def prepare_out(out_dir):
     return out_dir
 
 
-def run_scenario(scenario, controllers, out_dir, plots=True, log=print):
+def run_scenario(scenario: Scenario, controllers: Iterable[str], out_dir: str | Path,
+                 plots: bool = True,
+                 log: Callable[[str], object] = print) -> dict[str, dict[str, Any]]:
     """Run every controller of a parsed scenario into ``out_dir`` (:func:`prepare_out`);
     write the files; return the metrics."""
     from fmtej_sim import plots as plotting   # matplotlib only when plotting
@@ -295,7 +306,7 @@ def run_scenario(scenario, controllers, out_dir, plots=True, log=print):
     return rows
 
 
-def cols_initial(cols, n):
+def cols_initial(cols: Mapping[str, np.ndarray], n: int) -> list[float]:
     """Initial joint angles (rad) of a run's columns."""
     return [float(cols[f'q{i + 1}'][0]) for i in range(n)]
 
@@ -313,7 +324,7 @@ def _config_record(config):
     return out
 
 
-def build_parser():
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog='fmtej-experiment',
         description='Run the paper\'s controllers on the simulated arm and write time series, '
@@ -337,7 +348,7 @@ def build_parser():
     return parser
 
 
-def main(argv=None):
+def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         scenario = load_scenario(args.scenario)

@@ -29,6 +29,7 @@ import select
 import threading
 import time
 import tty
+from typing import Self
 
 from fmtej_controller.faulhaber import ERROR_REPLIES, MotorModel, RPM_TO_RAD_S
 from fmtej_sim.actuation import ActuationDelays
@@ -104,7 +105,7 @@ class EmulatedDrive:
 
     # --- the command interpreter ------------------------------------------------------------
 
-    def handle(self, line):
+    def handle(self, line: str) -> str | None:
         """The reply text (without CR LF) to one request line, or None for no reply."""
         with self.lock:
             text = ''.join(line.split()).upper()
@@ -235,19 +236,19 @@ class EmulatedDrive:
 
     # --- the motor --------------------------------------------------------------------------
 
-    def current_limit(self):
+    def current_limit(self) -> float:
         """The limiter's current now (A): LPC while the I^2 t budget lasts, then LCC."""
         peak, cont = self.peak_ma / 1000.0, self.continuous_ma / 1000.0
         budget = max(0.0, peak * peak - cont * cont) * self.motor.peak_time
         return cont if peak > cont and self._budget_used >= budget else peak
 
-    def inject_overtemperature(self):
+    def inject_overtemperature(self) -> None:
         with self.lock:
             self.overtemperature = True
             self.enabled = False
             self.temperature = max(self.temperature, 125.0)
 
-    def electrical_step(self, joint_rate, dt):
+    def electrical_step(self, joint_rate: float, dt: float) -> float:
         """Advance the electrical and thermal state by dt at the given joint rate (rad/s);
         return the joint torque (N m) the motor makes over the step."""
         with self.lock:
@@ -281,7 +282,7 @@ class EmulatedDrive:
                 1.0, dt / m.thermal_time_constant)
             return current * m.torque_constant * m.gear_ratio * m.gear_efficiency
 
-    def set_joint_angle(self, joint_angle, joint_rate=None):
+    def set_joint_angle(self, joint_angle: float, joint_rate: float | None = None) -> None:
         """The encoder's view of the joint: the angle (rad, from power-up) and, if given, the
         rate (rad/s) that GN reports, of one instant."""
         with self.lock:
@@ -317,15 +318,15 @@ class FaulhaberEmulator:
         self.requests = 0
 
     @property
-    def byte_time(self):
+    def byte_time(self) -> float:
         return 10.0 / self.baud
 
     @property
-    def path(self):
+    def path(self) -> str | None:
         """What the driver opens: the symlink if there is one, else the pty slave."""
         return self.link_path or self.slave_name
 
-    def start(self):
+    def start(self) -> Self:
         self._open()
         self._stop.clear()
         self._thread = threading.Thread(target=self._serve, name='faulhaber-emulator',
@@ -354,7 +355,7 @@ class FaulhaberEmulator:
                     pass
         self._master = self._slave = None
 
-    def stop(self):
+    def stop(self) -> None:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
@@ -371,7 +372,7 @@ class FaulhaberEmulator:
 
     # --- faults -----------------------------------------------------------------------------
 
-    def inject(self, fault, count=1):
+    def inject(self, fault: str, count: int = 1) -> None:
         """Apply ``fault`` to the next ``count`` requests: ``garbage`` (noise bytes before the
         answer), ``drop`` (the request is executed, its answer lost), ``unknown`` (answered
         ``Unknown command``, not executed), ``stall`` (the drive stops for ``stall_s`` before
@@ -382,12 +383,12 @@ class FaulhaberEmulator:
         with self._fault_lock:
             self._faults.extend([fault] * count)
 
-    def vanish(self):
+    def vanish(self) -> None:
         """The port disappears (adapter unplugged): the pty closes, the symlink goes. The drive
         keeps its state, as a real one on its own supply would."""
         self.stop()
 
-    def restore(self):
+    def restore(self) -> Self:
         """The port comes back (a new pty, the same ``link_path``)."""
         return self.start()
 
@@ -484,11 +485,11 @@ class EmulatedRig:
         self.torque = 0.0
 
     @property
-    def joint_offset(self):
+    def joint_offset(self) -> float:
         """The joint angle (rad) at encoder position 0."""
         return self._offset
 
-    def step(self, dt):
+    def step(self, dt: float) -> list[float]:
         """Advance dt seconds: motor torque from the drive, plant step, encoder update (POS
         and GN of the end of the step, GN ``speed_delay`` older)."""
         lag = int(round(self.speed_delay / dt))

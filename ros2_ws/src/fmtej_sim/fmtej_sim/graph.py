@@ -12,6 +12,7 @@ OUT/<node>.log. Run it under scripts/isolate.sh (scripts/main.sh does).
 """
 
 import argparse
+from collections.abc import Callable, Iterator, Mapping, Sequence
 import contextlib
 import fcntl
 import json
@@ -24,36 +25,39 @@ import sys
 import tempfile
 import threading
 import time
+from typing import Any, IO
 
 import yaml
 
+from fmtej_controller.arm import PlanarArm
 from fmtej_sim.presets import loop_names
-from fmtej_sim.scenario import apply_override, load_scenario, load_yaml, parse, ScenarioError
+from fmtej_sim.scenario import (apply_override, load_scenario, load_yaml, parse, Scenario,
+                                ScenarioError)
 
 
 GRAPH_KEYS = ('plant', 'initial_state', 'seed')
 """Scenario keys that reach the graph's nodes (the plant's parameters)."""
 
 
-def executable(package, name):
+def executable(package: str, name: str) -> str:
     """Path of an installed console script: <prefix>/lib/<package>/<name>."""
     from ament_index_python.packages import get_package_prefix
     return str(Path(get_package_prefix(package)) / 'lib' / package / name)
 
 
-def installed_config(package, filename):
+def installed_config(package: str, filename: str) -> Path:
     """Path of a YAML file installed in ``<share>/<package>/config``."""
     from ament_index_python.packages import get_package_share_directory
     return Path(get_package_share_directory(package)) / 'config' / filename
 
 
-def arm_parameters(arm):
+def arm_parameters(arm: PlanarArm) -> dict[str, list[float]]:
     """The controller node's parameters describing ``arm`` (its model of the rig)."""
     from fmtej_controller.parameters import ARM_PARAMETERS
     return {name: [float(v) for v in getattr(arm, field)] for name, field in ARM_PARAMETERS}
 
 
-def as_arguments(params):
+def as_arguments(params: Mapping[str, Any]) -> list[str]:
     """``-p name:=value`` arguments for a {name: value} dict (values as YAML flow text)."""
     out = []
     for name, value in params.items():
@@ -61,13 +65,14 @@ def as_arguments(params):
     return out
 
 
-def arm_arguments(arm):
+def arm_arguments(arm: PlanarArm) -> list[str]:
     """The controller node's ``-p`` arguments describing ``arm``."""
     return as_arguments(arm_parameters(arm))
 
 
-def graph_parameters(scenario, controller, control_rate_hz, time_scale, bag, camera=None,
-                     lockstep=True):
+def graph_parameters(scenario: Scenario, controller: str, control_rate_hz: float | None,
+                     time_scale: float, bag: str | Path, camera: Mapping[str, Any] | None = None,
+                     lockstep: bool = True) -> dict[str, dict[str, Any]]:
     """{node name: {parameter: value}} of plant, controller and recorder for a parsed scenario
     (:func:`fmtej_sim.scenario.parse`).
 
@@ -82,7 +87,7 @@ def graph_parameters(scenario, controller, control_rate_hz, time_scale, bag, cam
     if not isinstance(source['trajectory'], str):
         raise ScenarioError('the controller node takes a paper trajectory by name '
                             '(case1, case2, section5)')
-    params = {}
+    params: dict[str, dict[str, Any]] = {}
     files = [('fmtej_sim', 'fmtej_sim.yaml'), ('fmtej_controller', 'fmtej_controller.yaml')]
     if camera is not None:
         files.append(('fmtej_vision', 'fmtej_vision.yaml'))
@@ -123,7 +128,7 @@ def graph_parameters(scenario, controller, control_rate_hz, time_scale, bag, cam
     return params
 
 
-def write_params_file(params, path):
+def write_params_file(params: Mapping[str, Mapping[str, Any]], path: str | Path) -> str | Path:
     """Write {node: {parameter: value}} as a ROS 2 params file (``node: ros__parameters:``)."""
     Path(path).write_text(yaml.safe_dump(
         {node: {'ros__parameters': values} for node, values in params.items()},
@@ -131,7 +136,7 @@ def write_params_file(params, path):
     return path
 
 
-def realtime_prefix(priority):
+def realtime_prefix(priority: int) -> tuple[tuple[str, ...] | None, str | None]:
     """(prefix, why): the command prefix that runs a node under SCHED_FIFO ``priority``
     (``chrt -f``), as a rig runs its control loop, and None; or None and the reason it is not
     allowed here (it needs root or CAP_SYS_NICE, and 1 <= priority <= 99)."""
@@ -147,7 +152,10 @@ def realtime_prefix(priority):
     return prefix, None
 
 
-def start_node(package, name, args, stdout=subprocess.PIPE, env=None, prefix=()):
+def start_node(package: str, name: str, args: Sequence[str],
+               stdout: int | IO[Any] | None = subprocess.PIPE,
+               env: Mapping[str, str] | None = None,
+               prefix: Sequence[str] = ()) -> subprocess.Popen[str]:
     """Start an installed node with ``--ros-args args`` in its own process group.
 
     With the default ``stdout`` its output is kept (text) for :func:`stop_process` to return;
@@ -164,7 +172,7 @@ DOMAIN_IDS = range(1, 102)     # 0 is everybody's default; 101 is the last safe 
 
 
 @contextlib.contextmanager
-def private_domain(domain=None):
+def private_domain(domain: int | None = None) -> Iterator[int]:
     """A ROS_DOMAIN_ID no other fmtej graph on this machine uses while the block runs.
 
     Two graphs in one network namespace (the non-root fallback of scripts/isolate.sh, or
@@ -224,7 +232,8 @@ def _stop_on_signals():
             signal.signal(sig, handler)
 
 
-def stop_process(proc, sig=signal.SIGINT, timeout=15.0):
+def stop_process(proc: subprocess.Popen[str], sig: int = signal.SIGINT,
+                 timeout: float = 15.0) -> str:
     """Signal the process group, wait (SIGKILL after ``timeout`` s); return kept output or ''."""
     if proc.poll() is None:
         os.killpg(proc.pid, sig)
@@ -243,8 +252,10 @@ def stop_process(proc, sig=signal.SIGINT, timeout=15.0):
 DRAIN_S = 0.3
 
 
-def run_graph(scenario, controller, out, control_rate_hz=None, time_scale=None, log=print,
-              camera=None, domain=None, lockstep=True):
+def run_graph(scenario: Scenario, controller: str, out: str | Path,
+              control_rate_hz: float | None = None, time_scale: float | None = None,
+              log: Callable[[str], object] = print, camera: Mapping[str, Any] | None = None,
+              domain: int | None = None, lockstep: bool = True) -> Path:
     """Start plant, controller and recorder for a parsed scenario
     (:func:`fmtej_sim.scenario.parse`); stop at the duration; return the bag path.
 
@@ -321,7 +332,7 @@ def run_graph(scenario, controller, out, control_rate_hz=None, time_scale=None, 
     return bag
 
 
-def main(argv=None):
+def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog='fmtej-graph', description=__doc__.split('\n')[0])
     parser.add_argument('--scenario', default='case2')
     parser.add_argument('--plant', help='plant preset replacing the scenario\'s')

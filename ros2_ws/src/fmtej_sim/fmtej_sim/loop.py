@@ -27,6 +27,7 @@ have one model of the loop. Pure code: no ROS.
 """
 
 from collections import deque
+from collections.abc import Iterable
 import math
 
 import numpy as np
@@ -112,7 +113,7 @@ class SensorLoop:
         self._sample_now(self._channels)
 
     @property
-    def t(self):
+    def t(self) -> float:
         return self.plant.t
 
     def _sample_now(self, channels):
@@ -123,7 +124,7 @@ class SensorLoop:
             for c in channels:
                 c.take(self.plant.t, q, qd)
 
-    def command(self, u, t=None):
+    def command(self, u: Iterable[float], t: float | None = None) -> None:
         """Command ``u`` (N m per active joint), computed at ``t`` (default: now); it acts from
         ``t + actuation_delay_s`` (plus jitter) until the next one acts. A command equal to the
         last one changes nothing and is dropped (no jitter drawn, no split of the step): a
@@ -143,7 +144,7 @@ class SensorLoop:
         else:
             self._pending.append((when, u))
 
-    def advance(self, h):
+    def advance(self, h: float) -> list[float]:
         """Integrate the plant over ``h`` seconds: commands start and samples are taken at
         their own instants on the way; the every-tick channels are read at the end. Returns
         the torque the actuator delivered in the last piece (N m per active joint).
@@ -176,7 +177,7 @@ class SensorLoop:
         self._sample_now(self._every_tick)
         return self.tau_applied
 
-    def deliveries(self, t=None):
+    def deliveries(self, t: float | None = None) -> list[Sample]:
         """The samples delivered by ``t`` (default: now) and not handed out before, oldest
         first per channel (shoulder first)."""
         t = (self.plant.t if t is None else t) + TIME_EPS

@@ -23,20 +23,24 @@ Every number in the page is printed by this command; runs go to a process pool (
 """
 
 import argparse
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 import csv
 import multiprocessing
 import os
 from pathlib import Path
 import sys
 import time
+from typing import Any
 
 import numpy as np
 
 from fmtej_sim.experiment import simulate
 from fmtej_sim.presets import LOOP_PRESETS
-from fmtej_sim.scenario import apply_override, load_scenario, parse
+from fmtej_sim.scenario import apply_override, load_scenario, parse, Scenario
 
 LAWS = ('mtej', 'mtej_i100', 'mtej_i250', 'fmtej', 'fmtej_rig')
+
+RunKey = tuple[str | float, ...]     # a run's key in the results (see main)
 
 SWEEPS = {
     # field: values from the best setting to the worst (0: every 1 ms tick, no delay)
@@ -74,7 +78,8 @@ BOUNDS = (
 )
 
 
-def scenario_for(case, plant, loop, assignments=(), duration=None, seed=0):
+def scenario_for(case: str, plant: str, loop: str, assignments: Iterable[str] = (),
+                 duration: float | None = None, seed: int = 0) -> Scenario:
     """The parsed scenario (:func:`fmtej_sim.scenario.parse`): ``case`` on ``plant`` through
     ``loop`` (a loop preset name), then the ``assignments`` (``--set`` style)."""
     scenario = load_scenario(case)
@@ -88,19 +93,20 @@ def scenario_for(case, plant, loop, assignments=(), duration=None, seed=0):
     return parse(scenario)
 
 
-def run_one(task):
+def run_one(task: tuple[RunKey, str, Scenario]) -> tuple[RunKey, dict[str, Any]]:
     """One run in a worker: (key, controller, scenario) -> (key, metrics)."""
     key, controller, scenario = task
     metrics = simulate(scenario, controller)[1]
     return key, {k: v for k, v in metrics.items() if not isinstance(v, str)}
 
 
-def run_all(tasks, jobs, log):
+def run_all(tasks: Sequence[tuple[RunKey, str, Scenario]], jobs: int,
+            log: Callable[[str], object]) -> dict[RunKey, dict[str, Any]]:
     """Run (key, controller, scenario) tasks in a pool; {key: metrics}."""
     start = time.perf_counter()
     out = {}
     if jobs <= 1:
-        results = map(run_one, tasks)
+        results: Iterator[tuple[RunKey, dict[str, Any]]] = map(run_one, tasks)
         pool = None
     else:
         pool = multiprocessing.get_context('fork').Pool(jobs)
@@ -117,7 +123,7 @@ def run_all(tasks, jobs, log):
     return out
 
 
-def holds(metrics, base):
+def holds(metrics: Mapping[str, Any], base: Mapping[str, Any]) -> bool:
     """True when a run's torque is quiet, its task kept and its error not grown (module doc)."""
     ss, ss0 = metrics['steady_state_error_m'], base['steady_state_error_m']
     limit_time = metrics['time_at_limit_after_transient_s'] or 0.0
@@ -127,7 +133,7 @@ def holds(metrics, base):
             and ss <= max(2.0 * ss0, ss0 + 0.3e-3))
 
 
-def margin(values, passed):
+def margin(values: Iterable[float], passed: Iterable[bool]) -> float | None:
     """The last value up to which every value of the sweep passed, or None."""
     last = None
     for value, ok in zip(values, passed):
@@ -145,7 +151,9 @@ def _fmt_value(field, value):
     return f'{value * 1e3:g} ms'
 
 
-def margin_section(lines, results, arms, bases, sweeps, figures, plot):
+def margin_section(lines: list[str], results: Mapping[RunKey, Mapping[str, Any]],
+                   arms: Iterable[str], bases: Iterable[str],
+                   sweeps: Mapping[str, Sequence[float]], figures: Path, plot: bool) -> None:
     """The margins tables (one per arm and starting loop) and their figures."""
     for arm in arms:
         for base in bases:
@@ -180,7 +188,8 @@ def margin_section(lines, results, arms, bases, sweeps, figures, plot):
                 lines += [f'![margins {arm} {base}](figures/{name})', '']
 
 
-def plot_sweeps(results, arm, base, sweeps, path):
+def plot_sweeps(results: Mapping[RunKey, Mapping[str, Any]], arm: str, base: str,
+                sweeps: Mapping[str, Sequence[float]], path: str | Path) -> None:
     """Torque std and steady-state error against each swept field, one line per law."""
     import matplotlib
     matplotlib.use('Agg')
@@ -213,7 +222,8 @@ def _stats(values, scale=1.0, digits=3):
     return f'{np.nanmean(arr):.{digits}f} / {np.nanmax(arr):.{digits}f}'
 
 
-def seeds_table(lines, results, rows, seeds):
+def seeds_table(lines: list[str], results: Mapping[RunKey, Mapping[str, Any]],
+                rows: Iterable[tuple[str, RunKey]], seeds: Iterable[int]) -> None:
     """A mean / max over seeds table of the figures the issue bounds."""
     lines += ['| run | ss error (mm) | RMS (mm) | overshoot (%) | torque std t>10 s (N m) | '
               'chatter (N m/s) | at limit after 1 s (s) | energy (N^2 m^2 s) |',
@@ -232,7 +242,7 @@ def seeds_table(lines, results, rows, seeds):
     lines.append('')
 
 
-def write_csv(path, results):
+def write_csv(path: str | Path, results: Mapping[RunKey, Mapping[str, Any]]) -> None:
     keys = sorted({k for m in results.values() for k in m})
     with open(path, 'w', newline='', encoding='utf-8') as handle:
         writer = csv.writer(handle)
@@ -241,7 +251,7 @@ def write_csv(path, results):
             writer.writerow([' '.join(map(str, run))] + [m.get(k) for k in keys])
 
 
-def build_parser():
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog='fmtej-study-loop', description=__doc__.split('\n')[0])
     parser.add_argument('--out', default='results/studies/loop',
                         help='folder of delay-margins.md, figures/ and runs.csv')
@@ -258,7 +268,7 @@ def build_parser():
     return parser
 
 
-def main(argv=None):
+def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.duration < 12.0:
         print('fmtej-study-loop: --duration must be >= 12 s (the torque window starts at 10 s)',
@@ -275,7 +285,7 @@ def main(argv=None):
     sweeps = ({f: (v[0], v[-1]) for f, v in SWEEPS.items()} if args.quick else SWEEPS)
     seeds = tuple(range(2 if args.quick else args.seeds))
     start = time.perf_counter()
-    tasks = []
+    tasks: list[tuple[RunKey, str, Scenario]] = []
     for arm in arms:
         for base in bases:
             for law in LAWS:
@@ -319,7 +329,7 @@ def main(argv=None):
     return 0
 
 
-def page_header(args):
+def page_header(args: argparse.Namespace) -> list[str]:
     return ['# Delay margins of the laws through the rig\'s loop', '',
             'Generated by `fmtej-study-loop` (`bash scripts/studies.sh loop`'
             + (', `--quick`' if args.quick else '') + '); do not edit by hand. '

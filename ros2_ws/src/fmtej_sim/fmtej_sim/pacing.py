@@ -56,7 +56,7 @@ class WallClockSteps:
         self.dropped_s = 0.0         # plant time given up to stalls beyond max_catch_up_s
         self._worst = 0              # most steps one call owed since the last take_worst_lag_s
 
-    def due(self):
+    def due(self) -> int:
         """The number of steps to take now (0 when the callback came early)."""
         now = self._clock()
         if self._anchor is None:
@@ -72,19 +72,19 @@ class WallClockSteps:
         self.steps += owed
         return owed
 
-    def until_next(self):
+    def until_next(self) -> float:
         """Seconds until the next step is due (<= 0: now); 0 before the first call."""
         if self._anchor is None:
             return 0.0
         return self._anchor + (self.steps + 1) * self.dt - self._clock()
 
-    def diagnostics(self):
+    def diagnostics(self) -> dict[str, float]:
         """{behind_real_time_max_ms, dropped_real_time_s} for a node's /diagnostics: the worst
         lag since the last call (:meth:`take_worst_lag_s`) and the plant time dropped so far."""
         return {'behind_real_time_max_ms': 1e3 * self.take_worst_lag_s(),
                 'dropped_real_time_s': self.dropped_s}
 
-    def take_worst_lag_s(self):
+    def take_worst_lag_s(self) -> float:
         """How far (s) the plant was behind the wall clock at worst since the last call: the
         steps one callback owed beyond the one it is for."""
         worst, self._worst = self._worst, 0

@@ -28,6 +28,7 @@ stuck joints and friction directions, :func:`rk4_step` one substep of it. Everyt
 floats per joint, like the controller's hot path.
 """
 
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, replace
 import math
 from typing import Any
@@ -160,14 +161,14 @@ class PlantParams:
         object.__setattr__(self, '_sticky', tuple(
             i for i in range(n) if self.static[i] > 0.0 or self.coulomb[i] > 0.0))
 
-    def with_changes(self, **changes):
+    def with_changes(self, **changes: Any) -> 'PlantParams':
         """A copy with some fields replaced (validated again)."""
         if 'static' not in changes and not self._static_given:
             changes = dict(changes, static=None)
         return replace(self, **changes)
 
 
-def actuator_torque(params, u):
+def actuator_torque(params: PlantParams, u: Iterable[float]) -> list[float]:
     """Torque each actuator delivers for commands u (N m): deadband, then saturation."""
     out = []
     for ui, d, lim in zip(u, params.deadband, params.torque_limit):
@@ -184,7 +185,8 @@ def _generalised_torque(params, tau_a):
     return tau
 
 
-def rhs(t, x, tau, params, stuck=(), direction=None):
+def rhs(t: float, x: Sequence[float], tau: Sequence[float], params: PlantParams,
+        stuck: Iterable[int] = (), direction: Sequence[float] | None = None) -> list[float]:
     """State derivative [q', q''] of the plant for joint torques tau (n entries, N m).
 
     :param t: time (s); the plant is time-invariant, t is accepted for the usual signature.
@@ -223,7 +225,8 @@ def _derivative(params, x, drive, stuck):
     return list(qd) + qdd
 
 
-def rk4_step(x, tau, h, params, stuck=(), direction=None):
+def rk4_step(x: Sequence[float], tau: Sequence[float], h: float, params: PlantParams,
+             stuck: Iterable[int] = (), direction: Sequence[float] | None = None) -> list[float]:
     """One classical Runge-Kutta step of :func:`rhs` over h seconds, inputs held.
 
     The Coulomb friction direction is held over the step (see the module docstring), so the
@@ -266,11 +269,11 @@ class Plant:
         self.tau_applied = [0.0] * params.arm.a
 
     @property
-    def q(self):
+    def q(self) -> list[float]:
         return self.x[:self.params.arm.n]
 
     @property
-    def qd(self):
+    def qd(self) -> list[float]:
         return self.x[self.params.arm.n:]
 
     def _release(self, tau):
@@ -358,7 +361,7 @@ class Plant:
             self.t += frac * remaining
             remaining -= frac * remaining
 
-    def step(self, u, dt):
+    def step(self, u: Sequence[float], dt: float) -> list[float]:
         """Advance the plant by dt seconds with actuator commands u (N m) held constant."""
         p = self.params
         if not (dt > 0.0 and math.isfinite(dt)):
@@ -384,7 +387,7 @@ class Plant:
             self._noise = self._rng.standard_normal(4096).tolist()
         return self._noise.pop()
 
-    def measure(self):
+    def measure(self) -> tuple[list[float], list[float]]:
         """What the sensors read now: (q, q') lists with backlash, quantisation and noise."""
         p = self.params
         n = p.arm.n

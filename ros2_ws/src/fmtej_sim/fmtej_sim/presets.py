@@ -7,6 +7,7 @@ fields) so that a scenario file can override any single value.
 
 import copy
 import math
+from typing import Any
 
 from fmtej_controller.arm import PlanarArm
 from fmtej_controller.faulhaber import MotorModel
@@ -84,29 +85,29 @@ PRESETS = {
 }
 
 
-def preset_names():
+def preset_names() -> tuple[str, ...]:
     return tuple(PRESETS)
 
 
-def loop_names():
+def loop_names() -> tuple[str, ...]:
     return tuple(LOOP_PRESETS)
 
 
-def loop_preset(name):
+def loop_preset(name: str) -> dict[str, float]:
     """The timing fields of a loop of :data:`LOOP_PRESETS` (a copy)."""
     if name not in LOOP_PRESETS:
         raise PlantConfigError(f'unknown loop {name!r}; choose one of {loop_names()}')
     return dict(LOOP_PRESETS[name])
 
 
-def preset_dict(name):
+def preset_dict(name: str) -> dict[str, Any]:
     """A deep copy of a preset's fields, to be overridden and passed to :func:`build_plant`."""
     if name not in PRESETS:
         raise PlantConfigError(f'unknown plant preset {name!r}; choose one of {preset_names()}')
     return copy.deepcopy(PRESETS[name])
 
 
-def build_plant(fields):
+def build_plant(fields: dict[str, Any]) -> PlantParams:
     """PlantParams from a dict of fields (as in :data:`PRESETS`); unknown keys are errors."""
     fields = dict(fields)
     arm_fields = dict(fields.pop('arm'))
@@ -121,5 +122,7 @@ def build_plant(fields):
     unknown = set(fields) - known
     if unknown:
         raise PlantConfigError(f'unknown plant field(s) {sorted(unknown)}; known: {sorted(known)}')
-    arm = PlanarArm(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in arm_fields.items()})
+    arm_args: dict[str, Any] = {k: (tuple(v) if isinstance(v, list) else v)
+                                for k, v in arm_fields.items()}
+    arm = PlanarArm(**arm_args)
     return PlantParams(arm=arm, **fields)

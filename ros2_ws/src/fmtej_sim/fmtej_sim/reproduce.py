@@ -18,15 +18,18 @@ rules in :data:`RULES`, applied to the numbers in the tables; nothing is typed i
 """
 
 import argparse
+from collections.abc import Iterable, Mapping, Sequence
 import math
 from pathlib import Path
 import sys
 import time
+from types import ModuleType
+from typing import Any
 
 import numpy as np
 
 from fmtej_sim.experiment import simulate
-from fmtej_sim.scenario import apply_override, load_scenario, parse
+from fmtej_sim.scenario import apply_override, load_scenario, parse, Scenario
 
 PAPER_LAWS = ('mtej', 'mtej_i100', 'mtej_i250', 'fmtej')
 
@@ -69,14 +72,15 @@ def _verdict(flag):
     return {True: 'reproduced', False: 'not reproduced', None: 'not measurable'}[flag]
 
 
-def transient_end(cols):
+def transient_end(cols: Mapping[str, np.ndarray]) -> float:
     """End of the transient (s): the last time the true |e| is above 10 % of its largest."""
     e = np.abs(cols['e_true'])
     above = np.nonzero(e > 0.1 * np.max(e))[0]
     return float(cols['t'][above[-1]]) if above.size else float(cols['t'][0])
 
 
-def integral_share(cols, kp):
+def integral_share(cols: Mapping[str, np.ndarray],
+                   kp: float) -> tuple[float, float, float, float, float]:
     """How active the integral command is during the transient.
 
     :returns: (transient end s; kI~ int e there (N); its final value (N, mean over the last
@@ -106,10 +110,11 @@ class Report:
         self.log = log
         self.runs = 0
 
-    def add(self, *lines):
+    def add(self, *lines: str) -> None:
         self.lines.extend(lines)
 
-    def run(self, scenario, name):
+    def run(self, scenario: Scenario,
+            name: str) -> tuple[dict[str, np.ndarray], dict[str, Any], Any]:
         start = time.perf_counter()
         cols, metrics, params, controller = simulate(scenario, name)
         self.runs += 1
@@ -118,7 +123,8 @@ class Report:
         return cols, metrics, controller
 
 
-def case_section(report, plot, case, plant, duration, loop):
+def case_section(report: Report, plot: ModuleType, case: str, plant: str, duration: float,
+                 loop: str) -> tuple[dict[str, dict[str, bool | None]], dict[str, dict[str, Any]]]:
     """Cases 1/2 on one plant through one loop: table, figures, claim verdicts.
 
     The paper's four laws and fmtej_rig; returns ({'fmtej': verdicts, 'fmtej_rig': verdicts},
@@ -180,7 +186,9 @@ def case_section(report, plot, case, plant, duration, loop):
     return verdicts, rows
 
 
-def claim_verdicts(rows, runs, fuzzy, kp, point):
+def claim_verdicts(rows: Mapping[str, Mapping[str, Any]],
+                   runs: Mapping[str, Mapping[str, np.ndarray]], fuzzy: str, kp: float,
+                   point: bool) -> dict[str, bool | None]:
     """The paper's claims on one run set, with controller ``fuzzy`` as the fuzzy MTEJ."""
     ss = {n: rows[n]['steady_state_error_m'] for n in rows}
     over = {n: rows[n]['overshoot_percent'] for n in rows}
@@ -201,7 +209,8 @@ def claim_verdicts(rows, runs, fuzzy, kp, point):
     }
 
 
-def section5(report, plot):
+def section5(report: Report,
+             plot: ModuleType) -> dict[tuple[int, str], tuple[dict[str, Any], float]]:
     """Fuzzy MTEJ against the neural network on the Table-5 tracking scenario."""
     report.add('## Section 5: fuzzy MTEJ against the adaptive neural network', '',
                'Table-5 arm, y_d = 0.2 sin 0.5t, start at rest at (0.55, 0.1) m, 0.1 N m Coulomb '
@@ -259,7 +268,7 @@ AMBIGUITIES = (
 )
 
 
-def ambiguity_section(report, plant, duration):
+def ambiguity_section(report: Report, plant: str, duration: float) -> None:
     report.add(f'## The open readings, both ways (case 2, `{plant}` arm, {duration:g} s)', '',
                'Each cell: steady-state error (mm) / overshoot (%). The paper\'s reported '
                'behaviour is: plain MTEJ keeps an error, the fixed integrators remove it with '
@@ -288,7 +297,8 @@ def ambiguity_section(report, plant, duration):
         report.add('')
 
 
-def ki_sweep(report, plant, duration, gains):
+def ki_sweep(report: Report, plant: str, duration: float,
+             gains: Iterable[float]) -> dict[tuple[str, float], str]:
     report.add(f'## What breaks: the integral gain (case 2, `{plant}` arm, {duration:g} s)', '',
                'The fixed integrator (MTEJ + kI) and the fuzzy one (kI~ = (0.5 + D1) kI) at the '
                'same kI. State at the end of the run: *converged* (|e| < 2 mm over the last '
@@ -315,7 +325,8 @@ def ki_sweep(report, plant, duration, gains):
     return states
 
 
-def classify(cols, metrics, torque_limit):
+def classify(cols: Mapping[str, np.ndarray], metrics: Mapping[str, Any],
+             torque_limit: float) -> str:
     """converged, limit cycle, lost or hunting (see the sweep's description)."""
     t, e = cols['t'], cols['e']
     last10 = t >= t[-1] - 10.0
@@ -330,7 +341,7 @@ def classify(cols, metrics, torque_limit):
     return 'hunting'
 
 
-def main(argv=None):
+def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog='fmtej-reproduce', description=__doc__.split('\n')[0])
     parser.add_argument('--out', default='docs', help='folder of reproduction.md and figures/')
     parser.add_argument('--quick', action='store_true',

@@ -18,10 +18,11 @@ import json
 import math
 from pathlib import Path
 import re
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import yaml
 
+from fmtej_controller.arm import PlanarArm
 from fmtej_controller.fuzzy import breakpoints_for_reading, FuzzyParams
 from fmtej_controller.laws import DEFAULT_FUZZY_READING, LAW_NAMES, LawConfig, VARIANT_NAMES
 from fmtej_controller.metrics import check_metric_options, MetricsError
@@ -112,7 +113,7 @@ _Loader.add_implicit_resolver(
     re.compile(r'^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$'), list('-+0123456789'))
 
 
-def load_yaml(text, where):
+def load_yaml(text: str, where: str) -> Any:
     """Plain data from YAML ``text``; a syntax error is a ScenarioError naming ``where`` and
     the line and column."""
     try:
@@ -124,11 +125,11 @@ def load_yaml(text, where):
         raise ScenarioError(f'{where}: not valid YAML{at}: {problem}') from None
 
 
-def builtin_names():
+def builtin_names() -> tuple[str, ...]:
     return tuple(BUILTIN)
 
 
-def load_scenario(name_or_path):
+def load_scenario(name_or_path: str) -> dict[str, Any]:
     """The scenario mapping for a built-in name or a YAML file path, fully validated."""
     if name_or_path in BUILTIN:
         scenario = copy.deepcopy(BUILTIN[name_or_path])
@@ -168,7 +169,7 @@ def _check_keys(mapping, known, where):
         raise ScenarioError(f'{where}: unknown key(s) {unknown}; known keys: {sorted(known)}')
 
 
-def apply_override(scenario, assignment):
+def apply_override(scenario: dict[str, Any], assignment: str) -> None:
     """Apply one ``dotted.key=value`` override (value parsed as YAML) in place."""
     if '=' not in assignment:
         raise ScenarioError(f'--set needs dotted.key=value, got {assignment!r}')
@@ -194,7 +195,7 @@ def apply_override(scenario, assignment):
     node[path[-1]] = value
 
 
-def plant_fields(scenario):
+def plant_fields(scenario: Mapping[str, Any]) -> dict[str, Any]:
     """The PlantParams field dict of the scenario's plant (preset plus overrides)."""
     spec = scenario['plant']
     if isinstance(spec, str):
@@ -215,7 +216,7 @@ def plant_fields(scenario):
     return fields
 
 
-def controller_config_for(scenario, name, plant):
+def controller_config_for(scenario: Mapping[str, Any], name: str, plant: PlantParams) -> Any:
     """The configuration of controller ``name`` in this scenario (preset < common < specific).
 
     ``controller`` holds settings of the paper's laws (LawConfig fields); the neural-network
@@ -258,8 +259,9 @@ def controller_config_for(scenario, name, plant):
             raise ScenarioError(f'controller.fuzzy: unknown key(s) {unknown}; known: '
                                 f'{sorted(_FUZZY_FIELDS)}')
         if fuzzy:
-            overrides['fuzzy'] = FuzzyParams(**{k: (tuple(v) if isinstance(v, list) else v)
-                                                for k, v in fuzzy.items()})
+            fuzzy_args: dict[str, Any] = {k: (tuple(v) if isinstance(v, list) else v)
+                                          for k, v in fuzzy.items()}
+            overrides['fuzzy'] = FuzzyParams(**fuzzy_args)
     if 'observer' in overrides:
         overrides['observer'] = _observer_config(name, overrides['observer'])
     overrides.setdefault('torque_limit', min(plant.torque_limit))
@@ -283,7 +285,8 @@ def _observer_config(name, spec):
     return dataclasses.replace(base, **spec)
 
 
-def initial_state(scenario, arm):
+def initial_state(scenario: Mapping[str, Any],
+                  arm: PlanarArm) -> tuple[list[float], list[float]]:
     """(q0, qd0) lists from the scenario's initial_state (IK for an end-effector start)."""
     spec = scenario['initial_state']
     if not isinstance(spec, dict):
@@ -309,7 +312,8 @@ def initial_state(scenario, arm):
     return q, qd
 
 
-def two_link_inverse_kinematics(lengths, x, y, branch=1):
+def two_link_inverse_kinematics(lengths: Sequence[float], x: float, y: float,
+                                branch: int = 1) -> list[float]:
     """Joint angles of a 2-link arm reaching (x, y); branch +1 gives q2 > 0, -1 gives q2 < 0."""
     l1, l2 = lengths
     c2 = (x * x + y * y - l1 * l1 - l2 * l2) / (2.0 * l1 * l2)

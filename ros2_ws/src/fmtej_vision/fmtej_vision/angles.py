@@ -14,13 +14,23 @@ refused (:class:`fmtej_vision.errors.FrameRejected`), never repaired.
 
 from dataclasses import dataclass
 import math
+from typing import overload
 
 import numpy as np
+import numpy.typing as npt
 
 from fmtej_vision.errors import FrameRejected, VisionError
 
 
-def wrap_angle(a):
+@overload
+def wrap_angle(a: float) -> float: ...
+
+
+@overload
+def wrap_angle(a: np.ndarray) -> np.ndarray: ...
+
+
+def wrap_angle(a: float | np.ndarray) -> float | np.ndarray:
     """a wrapped to (-pi, pi] (rad); a float or a numpy array."""
     if isinstance(a, np.ndarray):
         return math.pi - np.mod(math.pi - a, 2.0 * math.pi)
@@ -71,7 +81,7 @@ class ArmAngles:
     measured_lengths: tuple
 
 
-def arm_angles(points_xy, geometry):
+def arm_angles(points_xy: npt.ArrayLike, geometry: ArmGeometry) -> ArmAngles:
     """:class:`ArmAngles` from base, elbow, tip positions (3, 2) m in the work plane.
 
     :raises FrameRejected: the geometry check fails; the message gives the numbers.
@@ -125,18 +135,18 @@ class RateEstimator:
         self.max_gap_s = float(max_gap_s)
         self.reset()
 
-    def reset(self):
-        self._t = None
-        self._angle = None
-        self.rate = None
+    def reset(self) -> None:
+        self._t: float | None = None
+        self._angle: float | None = None
+        self.rate: float | None = None
 
-    def update(self, t, angle):
+    def update(self, t: float, angle: float) -> float | None:
         """Add a sample (time s, angle rad); returns the rate (rad/s), None until two samples."""
         if self._t is not None:
             dt = t - self._t
             if not 0.0 < dt <= self.max_gap_s:
                 self.reset()
-        if self._t is None:
+        if self._t is None or self._angle is None:
             self._t, self._angle = t, angle
             return None
         dt = t - self._t

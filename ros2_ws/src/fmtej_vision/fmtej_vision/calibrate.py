@@ -16,13 +16,15 @@ camera's true geometry; this package does not depend on the simulator.
 """
 
 import argparse
+from collections.abc import Callable
 import sys
 
 import cv2
 import numpy as np
 import yaml
 
-from fmtej_vision.calibration import match_references, reprojection_errors, write_calibration
+from fmtej_vision.calibration import (Calibration, match_references, reprojection_errors,
+                                      write_calibration)
 from fmtej_vision.detection import DetectorConfig, find_blobs
 from fmtej_vision.errors import VisionError
 
@@ -51,7 +53,7 @@ def _hue(text):
     return value
 
 
-def common_arguments(ap):
+def common_arguments(ap: argparse.ArgumentParser) -> None:
     """The options of every calibration command: the target, the hue, the output."""
     ap.add_argument('--points-file', help='YAML with points: [[x, y], ...] in m (default: the '
                     'built-in 6-marker target)')
@@ -60,7 +62,7 @@ def common_arguments(ap):
     ap.add_argument('-o', '--output', required=True, help='calibration YAML to write')
 
 
-def target_points(points_file):
+def target_points(points_file: str | None) -> np.ndarray:
     """The reference markers' work-plane positions (m): the file's, or :data:`DEFAULT_TARGET`."""
     if not points_file:
         return np.array(DEFAULT_TARGET)
@@ -68,7 +70,9 @@ def target_points(points_file):
         return np.asarray(yaml.safe_load(f)['points'], dtype=float).reshape(-1, 2)
 
 
-def calibrate_image(image, points, hue, camera_matrix=None, distortion=None, log=print):
+def calibrate_image(image: np.ndarray, points: np.ndarray, hue: float,
+                    camera_matrix: np.ndarray | None = None, distortion: np.ndarray | None = None,
+                    log: Callable[[str], object] = print) -> Calibration:
     """The calibration of one BGR image of the markers at ``points`` (m); prints the
     reprojection errors and returns the :class:`fmtej_vision.calibration.Calibration`."""
     blobs = find_blobs(image, hue, DetectorConfig())
@@ -84,7 +88,7 @@ def calibrate_image(image, points, hue, camera_matrix=None, distortion=None, log
     return calib
 
 
-def main(argv=None):
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog='fmtej-calibrate', description=__doc__.split('\n')[0])
     ap.add_argument('--image', required=True,
                     help='image file (png, jpg) of the reference markers')

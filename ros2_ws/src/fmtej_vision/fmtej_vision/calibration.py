@@ -14,12 +14,16 @@ The calibration file is a ROS 2 parameter file keyed by the vision node's name, 
 ``fmtej-calibrate`` writes is also a ``--params-file`` of the node.
 """
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 import itertools
 import math
+from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
+import numpy.typing as npt
 import yaml
 
 from fmtej_vision.errors import CalibrationError
@@ -70,10 +74,10 @@ class Calibration:
             raise CalibrationError('width and height must be >= 0 (0: any size)')
 
     @property
-    def undistorts(self):
+    def undistorts(self) -> bool:
         return self.distortion is not None and bool(np.any(self.distortion != 0.0))
 
-    def undistort(self, pixels):
+    def undistort(self, pixels: npt.ArrayLike) -> np.ndarray:
         """Undistorted pixels (N, 2) of observed pixels (N, 2)."""
         px = np.asarray(pixels, dtype=float).reshape(-1, 2)
         if not self.undistorts:
@@ -83,13 +87,13 @@ class Calibration:
                                    (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40,
                                     1e-9)).reshape(-1, 2)
 
-    def pixel_to_plane(self, pixels):
+    def pixel_to_plane(self, pixels: npt.ArrayLike) -> np.ndarray:
         """Work-plane points (N, 2) m of observed pixels (N, 2)."""
         px = self.undistort(pixels)
         h = px @ self.homography[:, :2].T + self.homography[:, 2]
         return h[:, :2] / h[:, 2:3]
 
-    def plane_to_pixel(self, points_xy):
+    def plane_to_pixel(self, points_xy: npt.ArrayLike) -> np.ndarray:
         """Observed pixels (N, 2) of work-plane points (N, 2) m (the lens model applied)."""
         pts = np.asarray(points_xy, dtype=float).reshape(-1, 2)
         h = pts @ self._inverse[:, :2].T + self._inverse[:, 2]
@@ -102,7 +106,7 @@ class Calibration:
         px, _ = cv2.projectPoints(norm, np.zeros(3), np.zeros(3), K, self.distortion)
         return px.reshape(-1, 2)
 
-    def scale_m_per_px(self, pixels):
+    def scale_m_per_px(self, pixels: npt.ArrayLike) -> np.ndarray:
         """Work-plane metres per pixel (N,) near each of the pixels (N, 2) (mean of the two
         image axes)."""
         p = np.asarray(pixels, float).reshape(-1, 2)
@@ -112,13 +116,17 @@ class Calibration:
                       np.linalg.norm(pts[2 * n:] - pts[:n], axis=1))
 
 
-def reprojection_errors(calibration, pixels, points_xy):
+def reprojection_errors(calibration: Calibration, pixels: npt.ArrayLike,
+                        points_xy: npt.ArrayLike) -> np.ndarray:
     """Per-point reprojection error (N,) in pixels of references at points_xy (N, 2) m."""
     predicted = calibration.plane_to_pixel(points_xy)
     return np.linalg.norm(predicted - np.asarray(pixels, float).reshape(-1, 2), axis=1)
 
 
-def fit_calibration(pixels, points_xy, camera_matrix=None, distortion=None, width=0, height=0):
+def fit_calibration(pixels: npt.ArrayLike, points_xy: npt.ArrayLike,
+                    camera_matrix: npt.ArrayLike | None = None,
+                    distortion: npt.ArrayLike | None = None, width: int = 0,
+                    height: int = 0) -> Calibration:
     """Fit the homography from observed pixels (N, 2) of references at points_xy (N, 2) m.
 
     :raises CalibrationError: fewer than 4 pairs, or points that fix no homography (three on a
@@ -154,7 +162,8 @@ def fit_calibration(pixels, points_xy, camera_matrix=None, distortion=None, widt
     return Calibration(H, camera_matrix, distortion, width, height, rms)
 
 
-def match_references(pixels, points_xy, max_rms_px=2.0, margin=5.0, **calib_args):
+def match_references(pixels: npt.ArrayLike, points_xy: npt.ArrayLike, max_rms_px: float = 2.0,
+                     margin: float = 5.0, **calib_args: Any) -> tuple[Calibration, list[int]]:
     """Which pixel shows which reference: the assignment with the least RMS reprojection error.
 
     :param pixels: detected pixels (N, 2), any order; points_xy the references (N, 2) m.
@@ -192,7 +201,7 @@ def match_references(pixels, points_xy, max_rms_px=2.0, margin=5.0, **calib_args
     return best[2], list(best[1])
 
 
-def calibration_parameters(calib):
+def calibration_parameters(calib: Calibration) -> dict[str, Any]:
     """The node parameters (dict) that carry a calibration."""
     params = {'homography': [float(v) for v in calib.homography.ravel()],
               'image_width': int(calib.width), 'image_height': int(calib.height)}
@@ -203,7 +212,8 @@ def calibration_parameters(calib):
     return params
 
 
-def write_calibration(path, calib, comment='', node_name=NODE_NAME):
+def write_calibration(path: str | Path, calib: Calibration, comment: str = '',
+                      node_name: str = NODE_NAME) -> None:
     """Write a calibration as a ROS 2 parameter file keyed by ``node_name``."""
     doc = {node_name: {'ros__parameters': calibration_parameters(calib)}}
     header = ''.join(f'# {line}\n' for line in comment.splitlines())
@@ -213,7 +223,7 @@ def write_calibration(path, calib, comment='', node_name=NODE_NAME):
         f.write(header + yaml.safe_dump(doc, sort_keys=False, default_flow_style=None))
 
 
-def calibration_from_parameters(params):
+def calibration_from_parameters(params: Mapping[str, Any]) -> Calibration:
     """A :class:`Calibration` from a dict of node parameters (homography, camera_matrix,
     distortion, image_width, image_height)."""
     if 'homography' not in params:
@@ -230,7 +240,7 @@ def calibration_from_parameters(params):
                        int(params.get('image_width', 0)), int(params.get('image_height', 0)))
 
 
-def read_calibration(path, node_name=NODE_NAME):
+def read_calibration(path: str | Path, node_name: str = NODE_NAME) -> Calibration:
     """Read a calibration file written by :func:`write_calibration` (or any parameter file of
     the node that has a homography)."""
     with open(path) as f:

@@ -16,7 +16,10 @@ The file (``camera_calibration_parsers``' YAML)::
 :func:`dump_camera_info` writes them back; no rclpy.
 """
 
+from collections.abc import Mapping
 import math
+from pathlib import Path
+from typing import Any
 
 import yaml
 
@@ -40,7 +43,7 @@ def _matrix(doc, key, rows, cols, where):
     return data
 
 
-def load_camera_info(path):
+def load_camera_info(path: str | Path) -> dict[str, Any]:
     """CameraInfo fields from a camera-info YAML file; CalibrationError saying what is wrong."""
     try:
         doc = yaml.safe_load(open(path).read())
@@ -62,7 +65,8 @@ def load_camera_info(path):
     return fields
 
 
-def dump_camera_info(fields, path, camera_name='fmtej_camera'):
+def dump_camera_info(fields: Mapping[str, Any], path: str | Path,
+                     camera_name: str = 'fmtej_camera') -> str | Path:
     """Write CameraInfo ``fields`` (as :func:`load_camera_info` returns) to ``path``."""
     doc = {'image_width': int(fields['width']), 'image_height': int(fields['height']),
            'camera_name': camera_name}

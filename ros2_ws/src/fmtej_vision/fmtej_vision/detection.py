@@ -129,7 +129,7 @@ class MarkerDetector:
         # Largest extent of one marker's blob (pixels): a disc of max_area_px, smeared.
         self._max_extent = 2.0 * np.sqrt(c.max_area_px / np.pi) + 2 * c.coarse_step
 
-    def detect(self, image):
+    def detect(self, image: np.ndarray) -> dict[str, Blob]:
         """Blobs {name: :class:`Blob`} of every configured marker in a BGR frame (H, W, 3).
 
         :raises FrameRejected: a marker missing, or a marker colour seen more than once.
@@ -220,7 +220,7 @@ class MarkerDetector:
                                             1.0))
 
 
-def find_blobs(image, hue, config=None):
+def find_blobs(image: np.ndarray, hue: float, config: DetectorConfig | None = None) -> list[Blob]:
     """Every blob (list of :class:`Blob`, sub-pixel centroids) of one hue in a BGR frame: the
     reference markers of a calibration target. Components outside [min_area_px, max_area_px]
     are skipped."""
@@ -239,7 +239,7 @@ def find_blobs(image, hue, config=None):
     for lo, hi in bounds[1:]:
         mask |= cv2.inRange(hsv, lo, hi)
     n, _, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
-    blobs = []
+    blobs: list[Blob] = []
     for i in range(1, n):
         x, y, w, h, area = stats[i]
         if c.min_area_px <= area * s * s <= c.max_area_px:
@@ -249,6 +249,6 @@ def find_blobs(image, hue, config=None):
     return blobs
 
 
-def detect_markers(image, config=None):
+def detect_markers(image: np.ndarray, config: DetectorConfig | None = None) -> dict[str, Blob]:
     """Blobs {name: :class:`Blob`} of the markers of ``config`` in a BGR frame (H, W, 3)."""
     return MarkerDetector(config).detect(image)

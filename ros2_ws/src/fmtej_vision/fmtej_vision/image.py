@@ -4,6 +4,9 @@ The functions take the message's plain fields (encoding, height, width, step, da
 node passes ``msg.encoding, msg.height, ...`` and the tests pass bytes.
 """
 
+import array
+from typing import Any
+
 import numpy as np
 
 from fmtej_vision.errors import ImageFormatError
@@ -12,7 +15,8 @@ from fmtej_vision.errors import ImageFormatError
 ENCODINGS = {'bgr8': 3, 'rgb8': 3, 'bgra8': 4, 'rgba8': 4, 'mono8': 1}
 
 
-def image_to_array(encoding, height, width, step, data):
+def image_to_array(encoding: str, height: int, width: int, step: int,
+                   data: bytes | bytearray | memoryview | array.array | np.ndarray) -> np.ndarray:
     """The frame of an Image message as (H, W, 3) BGR uint8, or (H, W) uint8 for mono8.
 
     :param data: the message's ``data`` (bytes, bytearray, array.array('B') or a buffer).
@@ -50,7 +54,7 @@ def image_to_array(encoding, height, width, step, data):
     return np.ascontiguousarray(frame[..., 2::-1])     # rgb8 / rgba8 -> BGR
 
 
-def array_to_fields(frame):
+def array_to_fields(frame: np.ndarray) -> dict[str, Any]:
     """Image message fields for a (H, W, 3) BGR or (H, W) uint8 array: dict(height, width,
     encoding, is_bigendian, step, data) with data as bytes."""
     frame = np.ascontiguousarray(frame)

@@ -63,7 +63,7 @@ class VisionPipeline:
             raise VisionError(f'the detector needs markers named {MARKER_ORDER}, has '
                               f'{sorted(names)}')
 
-    def check_size(self, image):
+    def check_size(self, image: np.ndarray) -> None:
         c = self.calibration
         h, w = image.shape[:2]
         if (c.width and w != c.width) or (c.height and h != c.height):
@@ -71,7 +71,7 @@ class VisionPipeline:
                                 f'{c.width}x{c.height}: recalibrate or fix the camera mode',
                                 'size')
 
-    def measure(self, image):
+    def measure(self, image: np.ndarray) -> Measurement:
         """:class:`Measurement` of a BGR frame (H, W, 3) uint8.
 
         :raises FrameRejected: wrong size, a marker missing or doubled, or inconsistent
@@ -99,7 +99,8 @@ class VisionPipeline:
                            fractions)
 
 
-def annotate(image, measurement=None, message=''):
+def annotate(image: np.ndarray, measurement: Measurement | None = None,
+             message: str = '') -> np.ndarray:
     """A copy of the frame (BGR, or mono8 made BGR) with the detections drawn: a cross per
     marker, the links, the angles in degrees, or the rejection message in red."""
     out = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR) if image.ndim == 2 else image.copy()
