@@ -14,14 +14,19 @@
 FROM ros:jazzy
 
 SHELL ["/bin/bash", "-o", "pipefail", "-c"]
+# PIP_BREAK_SYSTEM_PACKAGES: rosdep installs the `-pip` keys (python3-rosbags-pip) with pip,
+# which Ubuntu 24.04 refuses into the system Python without it (PEP 668).
 ENV DEBIAN_FRONTEND=noninteractive \
-    MPLBACKEND=Agg
+    MPLBACKEND=Agg \
+    PIP_BREAK_SYSTEM_PACKAGES=1
 WORKDIR /fmtej_ws
 
 COPY ros2_ws/src ./src
 
-# Every dependency declared in the package.xml files (exec, build and test).
+# Every dependency declared in the package.xml files (exec, build and test). The ros:jazzy
+# image has no pip, which rosdep's pip installer and the line after this one need.
 RUN apt-get update \
+    && apt-get install -y --no-install-recommends python3-pip \
     && rosdep update --rosdistro "$ROS_DISTRO" \
     && rosdep install --from-paths src --ignore-src -y --rosdistro "$ROS_DISTRO" \
     && rm -rf /var/lib/apt/lists/*

@@ -21,7 +21,8 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
-from std_msgs.msg import Float64MultiArray  # noqa: E402
+from std_msgs.msg import Bool, Float64MultiArray  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
 
 from fmtej_controller.drive_node import DriveNode  # noqa: E402
 from fmtej_controller.faulhaber import MotorModel  # noqa: E402
@@ -285,5 +286,75 @@ def test_a_bad_strategy_fails_configure_with_the_choices(tmp_path):
         assert h.node.trigger_configure().name == 'FAILURE'
         assert 'velocity_saturation' in h.node.diagnostics().message
         assert math.isfinite(h.node.get_parameter('rate_hz').value)
+    finally:
+        h.close()
+
+
+def _joint_angle(h):
+    return h.joints[-1].position[0] if h.joints else None
+
+
+def test_the_estop_disables_the_drive_at_the_next_cycle_and_latches_until_reset(harness):
+    h, d = harness, harness.drive
+    h.node.trigger_configure()
+    h.node.trigger_activate()
+    h.spin_until(lambda: d.u_value == _u_for(TAU), 5.0, command=TAU)
+    estop = h.peer.create_publisher(Bool, 'estop', QoSProfile(
+        depth=10, reliability=ReliabilityPolicy.RELIABLE))
+    h.spin_until(lambda: h.peer.count_subscribers('estop') >= 1, 5.0, command=TAU)
+    estop.publish(Bool(data=True))
+    h.spin_until(lambda: h.node._estop.engaged, 5.0, command=TAU)
+    engaged_at = h.node._count
+    h.spin_until(lambda: not d.enabled, 5.0, command=TAU)
+    assert h.node._count <= engaged_at + 1, 'disabled within one drive cycle'
+    # Latched: commands and an estop false change nothing; the readings keep coming.
+    estop.publish(Bool(data=False))
+    published = len(h.joints)
+    h.spin(0.5, command=TAU)
+    assert not d.enabled and d.u_value == 0 and len(h.joints) > published
+    status = h.node.diagnostics()
+    assert status.level == DiagnosticStatus.ERROR and 'reset with ~/reset_estop' in status.message
+    # Reset: enabled at zero output; the command from before the stop does not come back.
+    client = h.peer.create_client(Trigger, 'fmtej_drive/reset_estop')
+    future = client.call_async(Trigger.Request())
+    h.spin_until(future.done, 5.0)
+    assert future.result().success and 'reset' in future.result().message
+    h.spin_until(lambda: d.enabled, 5.0)
+    h.spin(0.3)
+    assert d.u_value == 0
+    h.spin_until(lambda: d.u_value == _u_for(TAU), 5.0, command=TAU)
+
+
+def test_activate_is_refused_while_the_estop_is_engaged(harness):
+    h, d = harness, harness.drive
+    h.node.trigger_configure()
+    client = h.peer.create_client(Trigger, 'fmtej_drive/estop')
+    future = client.call_async(Trigger.Request())
+    h.spin_until(future.done, 5.0)
+    h.node.trigger_activate()
+    assert h.state == 'inactive' and not d.enabled
+    assert 'e-stop' in h.node.diagnostics().message
+
+
+def test_the_soft_position_limit_zeroes_a_torque_pushing_out_and_passes_one_pulling_in(
+        tmp_path):
+    h = Harness(tmp_path, position_limits_rad=[-1.0, 0.3])
+    try:
+        d = h.drive
+        h.node.trigger_configure()
+        h.node.trigger_activate()
+        h.spin_until(lambda: d.u_value == _u_for(TAU), 5.0, command=TAU)
+        # The joint beyond its upper limit (offset -0.68 rad, gear ratio 14): pushing out is
+        # zeroed, pulling back in passes.
+        with d.lock:
+            d.motor_angle = (0.4 + 0.68) * MODEL.gear_ratio
+        h.spin_until(lambda: _joint_angle(h) is not None and _joint_angle(h) > 0.35, 5.0,
+                     command=TAU)
+        h.spin_until(lambda: d.u_value == 0, 5.0, command=TAU)
+        assert d.enabled
+        status = h.node.diagnostics()
+        assert status.level == DiagnosticStatus.WARN
+        assert any(kv.key == 'soft_limit' and 'upper limit' in kv.value for kv in status.values)
+        h.spin_until(lambda: d.u_value == _u_for(-TAU), 5.0, command=-TAU)
     finally:
         h.close()

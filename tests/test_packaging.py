@@ -114,3 +114,21 @@ def test_dockerfile_installs_by_rosdep_and_pip_only_what_has_no_key():
             f'requirements.txt {pins[name]}'
     # And the image builds the workspace and runs what it is given.
     assert 'colcon build' in text and 'ENTRYPOINT' in text
+
+
+def test_dockerfile_gives_rosdep_the_pip_its_pip_keys_need():
+    """rosdep installs a `-pip` key with pip: ros:jazzy has none, and Ubuntu 24.04 refuses a
+    system-wide pip install without PIP_BREAK_SYSTEM_PACKAGES (issue #15, item 1)."""
+    pip_keys = {d for pkg in PACKAGES
+                for d in declared(pkg, 'exec_depend', 'depend', 'test_depend', 'build_depend')
+                if d.endswith('-pip')}
+    assert pip_keys, 'no -pip key declared: this check would check nothing'
+    text = (REPO / 'docker' / 'Dockerfile').read_text().replace('\\\n', ' ')
+    env = ' '.join(line for line in text.splitlines() if line.startswith('ENV '))
+    assert re.search(r'\bPIP_BREAK_SYSTEM_PACKAGES=1\b', env), env
+    runs = [line for line in text.splitlines() if line.startswith('RUN ')]
+    rosdep = next(i for i, line in enumerate(runs) if 'rosdep install' in line)
+    before = ' '.join(runs[:rosdep + 1])
+    assert re.search(r'apt-get install [^&]*\bpython3-pip\b', before), \
+        'python3-pip is not installed before rosdep install'
+    assert before.index('python3-pip') < before.index('rosdep install')

@@ -20,6 +20,15 @@ A lifecycle node (demos ``lifecycle_py`` idiom) and a thin adapter over
 With ``send_on_command`` each command goes to the drive when it arrives (less delay; the cycle
 then only reads, and sends only when no command came since the last cycle).
 
+Safety (:mod:`fmtej_controller.safety`): every torque sent passes the shoulder's soft limits
+(``position_limits_rad``, ``velocity_limit_radps``; defaults the URDF's ``<limit>``, the one
+source of them) on the cycle's own reading: beyond a position limit a torque pushing further
+out is zeroed, beyond the velocity limit one speeding the joint up further. An e-stop, engaged
+by ``estop`` (std_msgs/Bool, true) or the ``~/estop`` service (std_srvs/Trigger), disables the
+drive at the next cycle and latches: commands are ignored (the cycle keeps reading and
+publishing) until ``~/reset_estop`` (std_srvs/Trigger), which enables the drive at zero output;
+the next command then acts.
+
 Serial I/O runs in the cycle timer (and the command callback), bounded: every wait for a reply
 is at most ``reply_timeout_s`` (twice, with the retry), so a cycle takes at most
 2 x (3 queries + 1 command) x reply_timeout_s. ``/diagnostics`` reports the achieved rate, the
@@ -34,13 +43,16 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Bool, Float64MultiArray
+from std_srvs.srv import Trigger
 
 from fmtej_controller.faulhaber import (decode_status, DriveConfigError, DriveCycle,
                                         DrivePortError, FaulhaberClient, FaulhaberError,
                                         MotorModel, STRATEGIES)
 from fmtej_controller.node_runner import declare_parameters, effort_command, run_node
 from fmtej_controller.parameters import parameter_specs
+from fmtej_controller.rig import rig_shoulder_limits
+from fmtej_controller.safety import EStop, JointLimits, LimitsError, limited_torque
 
 OVERTEMPERATURE_BIT = 7
 
@@ -100,6 +112,14 @@ class DriveNode(LifecycleNode):
             description='read OST and TEM (alternately) every this many cycles', **ro,
             integer_range=[IntegerRange(from_value=1, to_value=100000, step=0)]))
         declare_parameters(self, MOTOR_PARAMETERS, read_only=True)
+        urdf = rig_shoulder_limits()
+        self.declare_parameter('position_limits_rad', [urdf.lower, urdf.upper],
+                               ParameterDescriptor(
+            description='shoulder soft position limits [lower, upper] (rad): beyond one, a '
+                        'torque pushing further out is zeroed (default: the URDF\'s)', **ro))
+        self.declare_parameter('velocity_limit_radps', urdf.velocity, ParameterDescriptor(
+            description='shoulder soft speed limit (rad/s): beyond it, a torque speeding the '
+                        'joint up further is zeroed (default: the URDF\'s)', **ro))
 
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self._joint_pub = self.create_lifecycle_publisher(JointState, 'joint_states',
@@ -107,6 +127,12 @@ class DriveNode(LifecycleNode):
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', reliable)
         self.create_subscription(Float64MultiArray, 'effort_controller/commands',
                                  self._on_command, reliable)
+        self.create_subscription(Bool, 'estop', self._on_estop_topic, reliable)
+        self.create_service(Trigger, '~/estop', self._on_estop_service)
+        self.create_service(Trigger, '~/reset_estop', self._on_reset_estop)
+        self._estop = EStop()
+        self._disabled_by_estop = False
+        self._limited = None          # why the last torque was zeroed by a soft limit, if it was
         self._port = None
         self._cycle = None
         self._timer = None
@@ -182,6 +208,11 @@ class DriveNode(LifecycleNode):
         strategy = gp('torque_strategy').value
         try:
             model = self._model()
+            lower, upper = (list(gp('position_limits_rad').value) + [None, None])[:2]
+            try:
+                self._limits = JointLimits(lower, upper, gp('velocity_limit_radps').value)
+            except LimitsError as exc:
+                raise DriveConfigError(f'position_limits_rad / velocity_limit_radps: {exc}')
             if strategy not in STRATEGIES:
                 raise DriveConfigError(f'torque_strategy must be one of {STRATEGIES}, got '
                                        f'{strategy!r}')
@@ -215,6 +246,11 @@ class DriveNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state):
+        if self._estop.engaged:
+            self._status = f'activate refused: {self._estop.reason}; reset with ~/reset_estop'
+            self.get_logger().error(self._status)
+            return TransitionCallbackReturn.FAILURE
+        self._disabled_by_estop = False
         try:
             self._cycle.enable()
         except FaulhaberError as exc:
@@ -288,11 +324,47 @@ class DriveNode(LifecycleNode):
             return
         self._command = tau
         self._command_time = time.monotonic()
-        if self._send_on_command and self._timer is not None and self._reading is not None:
-            self._exchange(lambda: self._send(self._reading.motor_rpm))
+        if (self._send_on_command and self._timer is not None and self._reading is not None
+                and not self._estop.engaged):
+            self._exchange(lambda: self._send(self._reading))
 
-    def _send(self, motor_rpm):
-        self._last_cmd = self._cycle.send(self._wanted_torque(), motor_rpm)
+    def _engage_estop(self, source):
+        if self._estop.engage(f'e-stop engaged by {source}'):
+            self.get_logger().error(f'e-stop engaged by {source}: the drive is disabled at the '
+                                    'next cycle; reset with ~/reset_estop')
+
+    def _on_estop_topic(self, msg):
+        if msg.data:
+            self._engage_estop('the estop topic')
+        elif self._estop.engaged:
+            self.get_logger().warn('estop false does not reset the e-stop: call ~/reset_estop',
+                                   throttle_duration_sec=1.0)
+
+    def _on_estop_service(self, request, response):
+        del request
+        self._engage_estop('the ~/estop service')
+        response.success, response.message = True, 'e-stop engaged'
+        return response
+
+    def _on_reset_estop(self, request, response):
+        del request
+        was = self._estop.reset()
+        # A command from before the stop does not come back: the next one acts.
+        self._command_time = None
+        response.success = True
+        response.message = ('e-stop reset: the drive is enabled at zero output at the next '
+                            'cycle' if was else 'the e-stop was not engaged')
+        if was:
+            self.get_logger().info(response.message)
+        return response
+
+    def _send(self, reading):
+        tau, self._limited = limited_torque(self._wanted_torque(), reading.position,
+                                            reading.velocity, self._limits)
+        if self._limited is not None:
+            self.get_logger().warn(f'soft limit: zero torque ({self._limited})',
+                                   throttle_duration_sec=1.0)
+        self._last_cmd = self._cycle.send(tau, reading.motor_rpm)
         self._sent = True
 
     def _exchange(self, action):
@@ -357,10 +429,19 @@ class DriveNode(LifecycleNode):
                                      'configure and activate again')
             else:
                 self._temperature = cycle.client.query('TEM')
+        if self._estop.engaged:
+            if not self._disabled_by_estop:
+                cycle.disable()
+                self._disabled_by_estop = True
+            return reading           # read and published; nothing is sent
+        if self._disabled_by_estop:
+            cycle.enable()           # reset: enabled at zero output
+            self._disabled_by_estop = False
+            self._sent = False
         # With send_on_command the command went out when it arrived; the cycle sends only
         # when none did since the last cycle (the timeout's zero, or a first command).
         if not (self._send_on_command and self._sent):
-            self._send(reading.motor_rpm)
+            self._send(reading)
         self._sent = False
         return reading
 
@@ -388,20 +469,27 @@ class DriveNode(LifecycleNode):
                        KeyValue(key='joint_torque_nm', value=f'{self._reading.effort:.4f}')]
         if self._last_cmd is not None and self._last_cmd.limited:
             values.append(KeyValue(key='limited', value=','.join(self._last_cmd.limited)))
+        if self._limited is not None:
+            values.append(KeyValue(key='soft_limit', value=self._limited))
         if self._temperature is not None:
             values.append(KeyValue(key='temperature_c', value=str(self._temperature)))
         if self._ost is not None:
             values += [KeyValue(key='status_bits', value=str(self._ost)),
                        KeyValue(key='status', value=','.join(decode_status(self._ost))
                                 or 'none')]
-        if self._fault:
+        message = self._status
+        if self._fault or self._estop.engaged:
             level = DiagnosticStatus.ERROR
-        elif self._status == 'active':
+            if self._estop.engaged:
+                message = (f'{self._estop.reason}: drive '
+                           f'{"disabled" if self._disabled_by_estop else "being disabled"}, '
+                           'commands ignored; reset with ~/reset_estop')
+        elif self._status == 'active' and self._limited is None:
             level = DiagnosticStatus.OK
         else:
             level = DiagnosticStatus.WARN
         return DiagnosticStatus(level=level, name='fmtej_drive', hardware_id='faulhaber_mcdc',
-                                message=self._status, values=values)
+                                message=message, values=values)
 
     def _state_label(self):
         return self._state_machine.current_state[1]

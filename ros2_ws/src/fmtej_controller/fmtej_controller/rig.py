@@ -17,6 +17,8 @@ import functools
 from pathlib import Path
 import xml.etree.ElementTree as ET
 
+from fmtej_controller.safety import JointLimits, LimitsError
+
 URDF_NAME = 'fmtej_arm.urdf'
 
 CHAIN = (('shoulder', 'link1', 'elbow'), ('elbow', 'link2', 'tip'))
@@ -131,3 +133,24 @@ def rig_joint_fields() -> dict[str, tuple[float, ...]]:
 def rig_arm_fields() -> dict[str, tuple[float, ...]]:
     """The rig's arm of :func:`urdf_path`'s URDF (:func:`arm_fields_from_urdf`)."""
     return arm_fields_from_urdf(_rig_urdf())
+
+
+def shoulder_limits_from_urdf(text: str) -> JointLimits:
+    """The driven joint's soft limits (rad, rad/s) from its ``<limit lower upper velocity>``:
+    what the drive node enforces (:func:`fmtej_controller.safety.limited_torque`)."""
+    joints, _ = _chain_elements(text)
+    joint = CHAIN[0][0]
+    limit = joints[joint].find('limit')
+    lower, upper, velocity = (_floats(limit, a, f'joint {joint} limit', 1)[0]
+                              for a in ('lower', 'upper', 'velocity'))
+    try:
+        return JointLimits(lower, upper, velocity)
+    except LimitsError as exc:
+        raise UrdfError(f'joint {joint} limit: {exc}') from None
+
+
+@functools.lru_cache(maxsize=1)
+def rig_shoulder_limits() -> JointLimits:
+    """The rig's shoulder limits of :func:`urdf_path`'s URDF
+    (:func:`shoulder_limits_from_urdf`)."""
+    return shoulder_limits_from_urdf(_rig_urdf())
