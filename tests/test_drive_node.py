@@ -178,14 +178,16 @@ def test_a_stalled_drive_is_settled_and_retried_and_its_late_answers_are_not_mis
     # while the line settles, the retry reads fresh ones. The node stays active and what it
     # publishes afterwards is the drive's position (a shift by one answer would publish a
     # speed or a current as the angle) and its commands are still accepted.
-    h = Harness(tmp_path, pipeline_queries=pipeline)
+    # (A 0.1 s reply timeout: the read's timeout runs from the read call, so a serial thread
+    # that starts reading late, beside a CPU load, absorbs part of the stall.)
+    h = Harness(tmp_path, pipeline_queries=pipeline, reply_timeout_s=0.1)
     d = h.drive
     try:
         h.node.trigger_configure()
         h.node.trigger_activate()
         h.spin_until(lambda: d.u_value == _u_for(TAU), 5.0, command=TAU)
         d.motor_angle = 2 * math.pi * 0.25 * 14            # a quarter turn of the joint
-        h.emulator.stall_s = 0.08
+        h.emulator.stall_s = 0.16
         h.emulator.inject('stall')
         h.spin(0.5, command=TAU)
         assert h.state == 'active' and d.enabled
@@ -302,11 +304,21 @@ def test_the_estop_disables_the_drive_at_the_next_cycle_and_latches_until_reset(
     estop = h.peer.create_publisher(Bool, 'estop', QoSProfile(
         depth=10, reliability=ReliabilityPolicy.RELIABLE))
     h.spin_until(lambda: h.peer.count_subscribers('estop') >= 1, 5.0, command=TAU)
+    engage = h.node._estop.engage
+
+    def engage_and_mark(reason):
+        with d.lock:
+            d.log.clear()         # the drive's requests from the instant it engages
+        return engage(reason)
+
+    h.node._estop.engage = engage_and_mark
     estop.publish(Bool(data=True))
-    h.spin_until(lambda: h.node._estop.engaged, 5.0, command=TAU)
-    engaged_at = h.node._count
     h.spin_until(lambda: not d.enabled, 5.0, command=TAU)
-    assert h.node._count <= engaged_at + 1, 'disabled within one drive cycle'
+    with d.lock:
+        since = list(d.log)
+    # Disabled within one drive cycle: the cycle under way when it engaged may still read,
+    # the next one reads and sends DI instead of a command.
+    assert 'DI' in since and since[:since.index('DI')].count('POS') <= 2, since
     # Latched: commands and an estop false change nothing; the readings keep coming.
     estop.publish(Bool(data=False))
     published = len(h.joints)
@@ -358,3 +370,56 @@ def test_the_soft_position_limit_zeroes_a_torque_pushing_out_and_passes_one_pull
         h.spin_until(lambda: d.u_value == _u_for(-TAU), 5.0, command=-TAU)
     finally:
         h.close()
+
+
+def test_a_line_stall_neither_holds_up_the_executor_nor_keeps_the_output(tmp_path):
+    # The serial line is the cycle thread's: while the drive stalls (0.15 s, beyond one
+    # 0.1 s reply timeout, answered by the retry) the executor keeps serving callbacks, and the
+    # cycle that saw the stall commands zero and counts it; the next one resumes the command.
+    h = Harness(tmp_path, reply_timeout_s=0.1)
+    d = h.drive
+    try:
+        h.node.trigger_configure()
+        h.node.trigger_activate()
+        h.spin_until(lambda: d.u_value == _u_for(TAU), 5.0, command=TAU)
+        h.emulator.stall_s = 0.15
+        with d.lock:
+            d.log.clear()
+        h.emulator.inject('stall')
+        longest, last, end = 0.0, 0.0, time.monotonic() + 1.0
+        while time.monotonic() < end:
+            if time.monotonic() - last > 0.02:
+                h.command_pub.publish(Float64MultiArray(data=[TAU]))
+                last = time.monotonic()
+            d.electrical_step(0.0, 1e-3)
+            start = time.monotonic()
+            h.executor.spin_once(timeout_sec=0.002)
+            longest = max(longest, time.monotonic() - start)
+        assert h.state == 'active' and h.node._stalls == 1
+        assert longest < 0.1, f'an executor callback waited {longest:.3f} s on the line'
+        with d.lock:
+            sent = [line for line in d.log if line.startswith('U')]
+        u = f'U{_u_for(TAU)}'
+        assert 'U0' in sent and sent[-1] == u, sent
+        assert u in sent[sent.index('U0'):], 'the command resumes after the stall cycle'
+        assert any(kv.key == 'stalls' and kv.value == '1' for kv in h.node.diagnostics().values)
+    finally:
+        h.close()
+
+
+def test_an_unexpected_error_on_the_cycle_thread_disables_the_drive(harness):
+    # Not a drive fault but a bug (or an unwrapped port error) on the serial thread: the node
+    # must not go on looking active with the motor at its last output.
+    h, d = harness, harness.drive
+    h.node.trigger_configure()
+    h.node.trigger_activate()
+    h.spin_until(lambda: d.u_value == _u_for(TAU), 5.0, command=TAU)
+
+    def broken():
+        raise RuntimeError('injected')
+
+    h.node._cycle.read = broken
+    h.spin_until(lambda: h.state == 'unconfigured', 5.0, command=TAU)
+    assert not d.enabled and d.u_value == 0
+    status = h.node.diagnostics()
+    assert status.level == DiagnosticStatus.ERROR and 'injected' in status.message

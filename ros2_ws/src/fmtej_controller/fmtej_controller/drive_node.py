@@ -6,11 +6,14 @@ A lifecycle node (demos ``lifecycle_py`` idiom) and a thin adapter over
 - configure: opens the port (pyserial; a device path or a pyserial URL), sets ANSW2, checks the
   drive answers (VER), disables it, sets the encoder resolution, the current limits and the
   torque strategy's mode (VOLTMOD or CONTMOD);
-- activate: enables the drive at zero output and starts the fixed-rate cycle timer;
+- activate: enables the drive at zero output and starts the fixed-rate cycle on a thread of
+  its own (the serial line's: the executor never waits on the line);
 - each cycle: reads POS, GN (and GRC) and publishes ``joint_states`` (shoulder: rad, rad/s,
   N m at the joint from current x kM x N x eta), then turns the latest
   ``effort_controller/commands`` torque into the motor command (clamped to the torque and
-  current limits). No command for ``command_timeout_s``: zero output, and the node says so;
+  current limits). No command for ``command_timeout_s``: zero output, and the node says so.
+  A reply that took longer than ``reply_timeout_s`` (a stall of the line, answered by the
+  retry) makes that cycle's command zero, with a warning and a count on ``/diagnostics``;
 - deactivate: zero output, disable; cleanup: close the port; shutdown (and destroying the node)
   always leaves the motor disabled when the drive can still be reached;
 - faults: a reply timeout is retried once; a second one, an error answer, garbage or a port
@@ -29,13 +32,17 @@ drive at the next cycle and latches: commands are ignored (the cycle keeps readi
 publishing) until ``~/reset_estop`` (std_srvs/Trigger), which enables the drive at zero output;
 the next command then acts.
 
-Serial I/O runs in the cycle timer (and the command callback), bounded: every wait for a reply
-is at most ``reply_timeout_s`` (twice, with the retry), so a cycle takes at most
-2 x (3 queries + 1 command) x reply_timeout_s. ``/diagnostics`` reports the achieved rate, the
+Serial I/O runs on the cycle's thread only (the lifecycle transitions do theirs once it has
+stopped); the command callback hands the newest torque over through a lock-protected slot
+(with ``send_on_command`` it also wakes the thread, which sends it at once). Every wait for a
+reply is at most ``reply_timeout_s`` (twice, with the retry), so a cycle takes at most
+2 x (3 queries + 1 command) x reply_timeout_s; a fault on the thread ends it, and the executor
+takes the node to ErrorProcessing within 50 ms. ``/diagnostics`` reports the achieved rate, the
 round trips, current, temperature and status bits (OST and TEM are read every
 ``slow_query_every`` cycles, alternately).
 """
 
+import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -55,6 +62,13 @@ from fmtej_controller.rig import rig_shoulder_limits
 from fmtej_controller.safety import EStop, JointLimits, LimitsError, limited_torque
 
 OVERTEMPERATURE_BIT = 7
+
+WRITE_TIMEOUT_S = 1.0
+"""pyserial's write timeout (s). Not ``reply_timeout_s``: pyserial raises 'Write timeout' when
+the timeout has run out by the time ``os.write`` returns, even though every byte was written,
+so a serial thread that waited that long for the GIL or a CPU (measured: the drive tests beside
+a CPU load, with the 50 ms reply timeout) faulted a healthy line. An 8N1 line without flow
+control never blocks a write; this only bounds a hung USB adapter."""
 
 
 class DriveFault(FaulhaberError):
@@ -135,7 +149,13 @@ class DriveNode(LifecycleNode):
         self._limited = None          # why the last torque was zeroed by a soft limit, if it was
         self._port = None
         self._cycle = None
-        self._timer = None
+        self._io = None               # the cycle's thread while active
+        self._io_stop = threading.Event()
+        self._io_wake = threading.Event()     # send_on_command: a new command to send now
+        self._io_fault = None         # why the cycle's thread ended, for the executor to act on
+        self._supervisor = None       # the executor's timer that acts on it
+        self._slot = threading.Lock()  # the command slot: (torque, time) written together
+        self._stalls = 0
         self._command = 0.0
         self._command_time = None
         self._timed_out = True
@@ -165,7 +185,7 @@ class DriveNode(LifecycleNode):
         return serial.serial_for_url(gp('port').value, baudrate=int(gp('baud').value),
                                      bytesize=8, parity='N', stopbits=1,
                                      timeout=float(gp('reply_timeout_s').value),
-                                     write_timeout=float(gp('reply_timeout_s').value))
+                                     write_timeout=WRITE_TIMEOUT_S)
 
     def _close_port(self):
         if self._port is not None:
@@ -195,11 +215,21 @@ class DriveNode(LifecycleNode):
                 error = exc
         return f'could not disable the drive ({error})'
 
-    def _stop_timer(self):
-        if self._timer is not None:
-            self._timer.cancel()
-            self.destroy_timer(self._timer)
-            self._timer = None
+    def _stop_cycle(self):
+        """Stop the cycle: its thread (joined, so that nothing else uses the port after this)
+        and the executor's timer that supervises it."""
+        if self._supervisor is not None:
+            self._supervisor.cancel()
+            self.destroy_timer(self._supervisor)
+            self._supervisor = None
+        io, self._io = self._io, None
+        if io is not None and io is not threading.current_thread():
+            self._io_stop.set()
+            self._io_wake.set()
+            # The longest a cycle can take (every exchange timing out twice), and a margin.
+            io.join(timeout=8 * 2 * self.get_parameter('reply_timeout_s').value + 1.0)
+            if io.is_alive():
+                self.get_logger().error('the serial cycle did not stop in time')
 
     # --- lifecycle --------------------------------------------------------------------------
 
@@ -267,14 +297,20 @@ class DriveNode(LifecycleNode):
         self._send_on_command = bool(self.get_parameter('send_on_command').value)
         self._sent = False
         self._reading = None
-        self._timer = self.create_timer(1.0 / self.get_parameter('rate_hz').value,
-                                        self._step)
+        self._io_fault = None
+        self._io_stop.clear()
+        self._io_wake.clear()
+        self._io = threading.Thread(target=self._io_loop, name='fmtej_drive_serial',
+                                    args=(1.0 / self.get_parameter('rate_hz').value,),
+                                    daemon=True)
+        self._supervisor = self.create_timer(0.05, self._supervise)
+        self._io.start()
         self._status = 'active'
         self.get_logger().info('drive enabled, cycle running')
         return super().on_activate(state)
 
     def on_deactivate(self, state):
-        self._stop_timer()
+        self._stop_cycle()
         super().on_deactivate(state)
         if self._fault:
             return TransitionCallbackReturn.ERROR     # -> on_error
@@ -292,7 +328,7 @@ class DriveNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_shutdown(self, state):
-        self._stop_timer()
+        self._stop_cycle()
         note = self._best_effort_disable()
         self._close_port()
         self._status = f'shut down, {note}'
@@ -300,7 +336,7 @@ class DriveNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_error(self, state):
-        self._stop_timer()
+        self._stop_cycle()
         note = self._best_effort_disable()
         self._close_port()
         self._status = f'fault: {self._fault or "transition failed"}; {note}; port closed, ' \
@@ -310,7 +346,7 @@ class DriveNode(LifecycleNode):
 
     def destroy_node(self):
         # Ctrl-C and process exit do not run the shutdown transition: disable here too.
-        self._stop_timer()
+        self._stop_cycle()
         if self._cycle is not None:
             self._best_effort_disable()
         self._close_port()
@@ -322,11 +358,10 @@ class DriveNode(LifecycleNode):
         tau = effort_command(self, msg)
         if tau is None:
             return
-        self._command = tau
-        self._command_time = time.monotonic()
-        if (self._send_on_command and self._timer is not None and self._reading is not None
-                and not self._estop.engaged):
-            self._exchange(lambda: self._send(self._reading))
+        with self._slot:
+            self._command, self._command_time = tau, time.monotonic()
+        if self._send_on_command and self._io is not None:
+            self._io_wake.set()       # the cycle's thread sends it now; no I/O here
 
     def _engage_estop(self, source):
         if self._estop.engage(f'e-stop engaged by {source}'):
@@ -350,7 +385,8 @@ class DriveNode(LifecycleNode):
         del request
         was = self._estop.reset()
         # A command from before the stop does not come back: the next one acts.
-        self._command_time = None
+        with self._slot:
+            self._command_time = None
         response.success = True
         response.message = ('e-stop reset: the drive is enabled at zero output at the next '
                             'cycle' if was else 'the e-stop was not engaged')
@@ -358,37 +394,86 @@ class DriveNode(LifecycleNode):
             self.get_logger().info(response.message)
         return response
 
-    def _send(self, reading):
-        tau, self._limited = limited_torque(self._wanted_torque(), reading.position,
-                                            reading.velocity, self._limits)
+    def _send(self, reading, zero=False):
+        wanted = 0.0 if zero else self._wanted_torque()
+        tau, self._limited = limited_torque(wanted, reading.position, reading.velocity,
+                                            self._limits)
         if self._limited is not None:
             self.get_logger().warn(f'soft limit: zero torque ({self._limited})',
                                    throttle_duration_sec=1.0)
         self._last_cmd = self._cycle.send(tau, reading.motor_rpm)
         self._sent = True
 
-    def _exchange(self, action):
-        """Run serial I/O; a drive failure takes the node to ErrorProcessing. A retried
-        exchange is logged (the line settled, the request went again)."""
-        stats = self._cycle.client.stats
-        retries = stats.retries
+    def _io_loop(self, period):
+        """The cycle's thread: a cycle every ``period`` s (a late one is not made up in a
+        burst), and with ``send_on_command`` each new command at once. A drive failure ends it;
+        :meth:`_supervise` acts on it."""
+        due = time.monotonic()
+        while not self._io_stop.is_set():
+            wait = due - time.monotonic()
+            if wait > 0.0:
+                if self._io_wake.wait(wait):
+                    self._io_wake.clear()
+                    if self._io_stop.is_set():
+                        break
+                    if not self._io_call(self._send_new):
+                        break
+                continue
+            due = max(due + period, time.monotonic())
+            if not self._io_call(self._cycle_once):
+                break
+
+    def _io_call(self, action):
+        """Serial I/O on the cycle's thread; False after a drive failure (kept for
+        :meth:`_supervise`)."""
         try:
             action()
-            if stats.retries > retries:
-                self.get_logger().warn(f'reply timeout: the line settled and the request was '
-                                       f'repeated ({stats.retries} retries since configure)')
             return True
         except FaulhaberError as exc:
-            self._fault = str(exc)
-            self._status = 'fault: ' + self._fault
-            self.get_logger().error(f'drive fault: {exc}')
-            self._stop_timer()
-            self.trigger_deactivate()           # on_deactivate -> ERROR -> on_error
-            return False
+            self._io_fault = str(exc)
+        except Exception as exc:     # noqa: BLE001 (a bug must not leave the motor running)
+            self._io_fault = f'the serial cycle failed: {exc!r}'
+        return False
+
+    def _supervise(self):
+        """The executor's side of a failure on the cycle's thread: ErrorProcessing."""
+        if self._io_fault is None or self._io is None:
+            return
+        self._fault = self._io_fault
+        self._status = 'fault: ' + self._fault
+        self.get_logger().error(f'drive fault: {self._fault}')
+        self._stop_cycle()
+        self.trigger_deactivate()           # on_deactivate -> ERROR -> on_error
+
+    def _send_new(self):
+        """send_on_command: the command that just arrived, on the newest reading."""
+        reading = self._reading
+        if reading is not None and not self._estop.engaged and not self._disabled_by_estop:
+            self._send_checked(reading)
+
+    def _stall(self, what):
+        """Count and report a stall of the line (a reply that came only to the retry)."""
+        self._stalls += 1
+        self.get_logger().warn(
+            f'line stall: the reply to {what} took over reply_timeout_s and the request was '
+            f'repeated, with the motor on its last output meanwhile; zero output now '
+            f'({self._stalls} stalls, {self._cycle.client.stats.retries} retries since '
+            'configure)')
+
+    def _send_checked(self, reading, zero=False):
+        """Send the torque; when the send itself stalled, zero at once after it."""
+        stats = self._cycle.client.stats
+        retries = stats.retries
+        self._send(reading, zero=zero)
+        if stats.retries > retries and not zero:
+            self._stall('the command')
+            self._send(reading, zero=True)
 
     def _wanted_torque(self):
         timeout = self.get_parameter('command_timeout_s').value
-        age = None if self._command_time is None else time.monotonic() - self._command_time
+        with self._slot:
+            command, command_time = self._command, self._command_time
+        age = None if command_time is None else time.monotonic() - command_time
         if age is None or age > timeout:
             if not self._timed_out:
                 self.get_logger().warn(f'no effort command for {timeout:g} s: zero output')
@@ -399,15 +484,10 @@ class DriveNode(LifecycleNode):
         if self._timed_out:
             self._status = 'active'
         self._timed_out = False
-        return self._command
+        return command
 
-    def _step(self):
-        if self._cycle is None:
-            return
-        box = []
-        if not self._exchange(lambda: box.append(self._read_and_send())):
-            return
-        reading = box[0]
+    def _cycle_once(self):
+        reading = self._read_and_send()
         self._reading = reading
         self._count += 1
         self._window_cycles += 1
@@ -418,6 +498,8 @@ class DriveNode(LifecycleNode):
 
     def _read_and_send(self):
         cycle = self._cycle
+        stats = cycle.client.stats
+        retries = stats.retries
         reading = cycle.read()
         every = self._every
         if self._count % every == 0:
@@ -438,10 +520,14 @@ class DriveNode(LifecycleNode):
             cycle.enable()           # reset: enabled at zero output
             self._disabled_by_estop = False
             self._sent = False
+        # A reading that came only to the retry: the line stalled; this cycle commands zero.
+        stalled = stats.retries > retries
+        if stalled:
+            self._stall('a reading')
         # With send_on_command the command went out when it arrived; the cycle sends only
         # when none did since the last cycle (the timeout's zero, or a first command).
-        if not (self._send_on_command and self._sent):
-            self._send(reading)
+        if stalled or not (self._send_on_command and self._sent):
+            self._send_checked(reading, zero=stalled)
         self._sent = False
         return reading
 
@@ -463,7 +549,8 @@ class DriveNode(LifecycleNode):
                                 value=f'{1e3 * sum(rtts) / len(rtts):.3f}'),
                        KeyValue(key='round_trip_max_ms', value=f'{1e3 * rtts[-1]:.3f}')]
         if self._cycle is not None:
-            values.append(KeyValue(key='retries', value=str(self._cycle.client.stats.retries)))
+            values += [KeyValue(key='retries', value=str(self._cycle.client.stats.retries)),
+                       KeyValue(key='stalls', value=str(self._stalls))]
         if self._reading is not None:
             values += [KeyValue(key='current_a', value=f'{self._reading.current_ma / 1e3:.3f}'),
                        KeyValue(key='joint_torque_nm', value=f'{self._reading.effort:.4f}')]

@@ -241,8 +241,12 @@ class FaulhaberClient:
         request = format_command(name, argument, self.node)
         reply = self._check(request, self.exchange(request, stale=_is_integer))
         if reply.strip().upper() != 'OK':
+            # Bytes no drive sends are noise; a clean wrong answer, another answer mode.
+            noisy = any(not ' ' <= c <= '~' for c in reply.strip())
             raise DriveProtocolError(f'expected OK to {request.decode("ascii").strip()!r}, '
-                                     f'got {reply!r} (is the drive in ANSW2?)')
+                                     f'got {reply!r} ('
+                                     + ('noise on the line?' if noisy else
+                                        'is the drive in ANSW2?') + ')')
 
     def query_text(self, name: str) -> str:
         """A query whose answer is text (VER, GTYP)."""
