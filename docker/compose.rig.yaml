@@ -22,4 +22,4 @@ services:
       - ../results:/results
     command: >-
       ros2 launch fmtej_bringup rig.launch.py serial_port:=/dev/fmtej_drive
-      camera_source:=/dev/fmtej_camera bag_path:=/results/rig_bag
+      camera_source:=/dev/fmtej_camera bag_path:=/results/rig_bag_{time}

@@ -270,8 +270,8 @@ def test_recorder_rejects_bad_parameters(tmp_path, context):
     def make(*params):
         return RecorderNode(context=context, parameter_overrides=list(params))
 
-    with pytest.raises(RecorderConfigError, match='bag_path is required'):
-        make()
+    with pytest.raises(RecorderConfigError, match='bag_path is empty'):
+        make(Parameter('bag_path', value=''))
     with pytest.raises(RecorderConfigError, match="'fmtej/nope' is not one of the fmtej"):
         make(Parameter('bag_path', value=str(tmp_path / 'a')),
              Parameter('topics', value=['fmtej/reference', 'fmtej/nope']))
@@ -280,6 +280,29 @@ def test_recorder_rejects_bad_parameters(tmp_path, context):
         make(Parameter('bag_path', value=str(tmp_path / 'b')), Parameter('storage', value='db'))
     with pytest.raises(RecorderConfigError, match='exists already'):
         make(Parameter('bag_path', value=str(tmp_path)))
+    # A parent that is not a folder (root writes anywhere, so not a permission): one line.
+    (tmp_path / 'file').write_text('')
+    with pytest.raises(RecorderConfigError, match='check that its parent folder exists'):
+        make(Parameter('bag_path', value=str(tmp_path / 'file' / 'bag')))
+
+
+def test_each_recorder_start_on_a_timestamped_path_gets_a_new_bag(tmp_path, context):
+    # The rig's compose file starts the recorder on one bag_path each time: with {time} in it
+    # a second start (even in the same second) records into a folder of its own.
+    from rclpy.parameter import Parameter
+    from fmtej_sim.recorder_node import RecorderNode
+
+    template = str(tmp_path / 'rig_bag_{time}')
+    paths = []
+    for _ in range(2):
+        node = RecorderNode(context=context,
+                            parameter_overrides=[Parameter('bag_path', value=template)])
+        paths.append(node._path)
+        node.close()
+        node.destroy_node()
+    assert paths[0] != paths[1]
+    assert all((Path(p) / 'metadata.yaml').is_file() for p in paths)
+    assert all(Path(p).name.startswith('rig_bag_20') for p in paths)
 
 
 def test_recorder_writes_sqlite3_with_offered_qos(tmp_path, context):

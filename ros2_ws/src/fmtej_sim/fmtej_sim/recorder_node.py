@@ -15,7 +15,9 @@ at close, so the bag lists every requested topic.
 On SIGINT or SIGTERM the node stops, takes the messages DDS already delivered to it (anything
 its readers have acknowledged), then closes the bag and logs how many messages it wrote.
 
-Parameters: ``bag_path`` (output folder, must not exist; required), ``topics`` (names from
+Parameters: ``bag_path`` (output folder, must not exist; ``{time}`` in it is the start time,
+``YYYY_MM_DD-HH_MM_SS``, so each run gets a new folder: :mod:`fmtej_sim.bag_paths`; default
+``fmtej_bag_{time}`` in the working folder), ``topics`` (names from
 :data:`TOPIC_TYPES`), ``storage`` (``mcap`` or ``sqlite3``), ``queue_depth`` (per-topic
 subscription queue, messages).
 """
@@ -42,6 +44,8 @@ from rosbags.typesys import get_typestore, Stores
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Float64MultiArray
+
+from fmtej_sim.bag_paths import DEFAULT_BAG_PATH, new_bag_path, TIME_FIELD
 
 # The topics of the fmtej graph (docs: DESIGN topic table): name -> (message class, sensor).
 # Sensor streams are published best effort, so the recorder asks for best effort there (a
@@ -125,8 +129,9 @@ class RecorderNode(Node):
     def __init__(self, **kwargs):
         super().__init__('fmtej_recorder', **kwargs)
         ro = dict(read_only=True)
-        self.declare_parameter('bag_path', '', ParameterDescriptor(
-            description='output bag folder (must not exist yet); required', **ro))
+        self.declare_parameter('bag_path', DEFAULT_BAG_PATH, ParameterDescriptor(
+            description='output bag folder (must not exist yet); {time} in it is the start '
+            'time (YYYY_MM_DD-HH_MM_SS), a new folder for each run', **ro))
         self.declare_parameter('topics', list(DEFAULT_TOPICS), ParameterDescriptor(
             description=f'topics to record, from: {", ".join(TOPIC_TYPES)}', **ro))
         self.declare_parameter('storage', 'mcap', ParameterDescriptor(
@@ -136,9 +141,10 @@ class RecorderNode(Node):
             'before the recorder takes it', **ro,
             integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)]))
         gp = self.get_parameter
-        path = gp('bag_path').value
+        path = new_bag_path(gp('bag_path').value)
         if not path:
-            raise RecorderConfigError('bag_path is required: pass -p bag_path:=<new folder>')
+            raise RecorderConfigError('bag_path is empty: pass -p bag_path:=<new folder> (or '
+                                      f'one with {TIME_FIELD} in it)')
         storage = gp('storage').value
         if storage not in STORAGES:
             raise RecorderConfigError(
@@ -157,8 +163,12 @@ class RecorderNode(Node):
             self._writer = Writer(path, version=BAG_VERSION, storage_plugin=STORAGES[storage])
             self._writer.open()
         except WriterError as exc:
-            raise RecorderConfigError(f'cannot create the bag: {exc} Choose a new bag_path.') \
-                from None
+            raise RecorderConfigError(f'cannot create the bag: {exc} Choose a new bag_path '
+                                      f'(or put {TIME_FIELD} in it).') from None
+        except OSError as exc:          # an unwritable or missing parent folder
+            raise RecorderConfigError(f'cannot create the bag at {path!r}: {exc.strerror} '
+                                      '(check that its parent folder exists and is '
+                                      'writable)') from None
         self._path = path
         self._connections = {}                           # topic -> rosbags Connection
         self._types = {topic: ros_type_name(msg_class) for topic, (msg_class, _) in kinds.items()}
