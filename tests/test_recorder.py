@@ -497,3 +497,30 @@ def test_analyze_the_recorded_bag(recorded_graph, tmp_path):
           f"{m['torque_chatter_nm_per_s']:.3f} N m/s, at the limit "
           f"{m['torque_at_limit_fraction'] * 100:.1f} %")
     assert m['torque_std_nm'] <= 0.1 and m['torque_at_limit_fraction'] <= 0.05, m
+
+
+def test_analyze_refuses_a_damaged_recorded_bag_and_names_the_topic(recorded_graph, tmp_path):
+    # 4 KB overwritten in the middle of the recorder's bag: the messages may still all be
+    # "there" (the MCAP chunks carry no checksum), but not the bytes that were recorded; the
+    # recorder's fmtej_integrity.json tells (issue #15, item 5).
+    import shutil
+    from fmtej_sim.bag_integrity import INTEGRITY_FILE
+    bag = tmp_path / 'bag'
+    shutil.copytree(recorded_graph['bag'], bag)
+    assert (bag / INTEGRITY_FILE).is_file()
+    storage = next(bag.glob('*.mcap'))
+    data = bytearray(storage.read_bytes())
+    middle = len(data) // 2
+    data[middle:middle + 4096] = bytes(range(256)) * 16
+    storage.write_bytes(bytes(data))
+    with pytest.raises(analyze.BagError, match='the bag is damaged: /') as refused:
+        analyze.read_bag(bag)
+    print(refused.value)
+    assert '--allow-damaged' in str(refused.value)
+    # With --allow-damaged it is analysed, the damage listed in metrics.json.
+    assert analyze.main([str(bag), '--out', str(tmp_path / 'out'), '--allow-damaged',
+                         '--no-plots']) == 0
+    record = json.loads((tmp_path / 'out' / 'bag' / 'metrics.json').read_text())
+    assert record['damaged'] and all(line.startswith('/') for line in record['damaged'])
+    # The intact bag passes the same check.
+    assert analyze.read_bag(recorded_graph['bag']).damaged == []

@@ -44,6 +44,7 @@ from fmtej_controller.laws import LawConfig
 from fmtej_controller.metrics import compute_metrics, MetricsError, summary_table
 from fmtej_controller.sampling import stamp_to_ns
 from fmtej_controller.trajectories import PAPER_TRAJECTORIES, TaskTrajectory
+from fmtej_sim.bag_integrity import Digest, mismatches, read_integrity
 from fmtej_sim.experiment import write_timeseries
 from fmtej_sim.scenario import METRIC_OPTIONS
 
@@ -73,11 +74,14 @@ class BagTopics:
     """The messages of one bag that the analysis uses, each as (receive time ns, message).
 
     :param messages: our topic name (:data:`TOPICS`) -> list in bag order.
-    :param counts: every topic of the bag (as recorded) -> its message count.
+    :param counts: every topic of the bag (as recorded) -> its message count; for the topics
+        read, the count read (which a damaged bag may make smaller than the metadata's).
+    :param damaged: one line per topic read that is not what was recorded (empty: intact).
     """
 
     messages: dict
     counts: dict
+    damaged: list = dataclasses.field(default_factory=list)
 
 
 def bag_folder(path: str | Path) -> Path:
@@ -115,12 +119,18 @@ def match_topic(recorded: Collection[str], name: str,
     return found[0] if found else None
 
 
-def read_bag(path: str | Path, namespace: str | None = None) -> BagTopics:
-    """Read the messages of our topics from one bag.
+def read_bag(path: str | Path, namespace: str | None = None,
+             allow_damaged: bool = False) -> BagTopics:
+    """Read the messages of our topics from one bag, checking that they are what was recorded:
+    as many as the metadata lists and, for a bag of fmtej's recorder, the same bytes
+    (:mod:`fmtej_sim.bag_integrity`).
 
     :param path: bag folder (or its storage file).
     :param namespace: see :func:`match_topic`.
+    :param allow_damaged: analyse what a damaged bag still holds (listed in
+        :attr:`BagTopics.damaged`) instead of refusing it.
     :returns: :class:`BagTopics`.
+    :raises BagError: a bag that cannot be read, or a damaged one unless ``allow_damaged``.
     """
     folder = bag_folder(path)
     # Bags carry their message definitions; the Jazzy store is only for bags that do not.
@@ -138,12 +148,39 @@ def read_bag(path: str | Path, namespace: str | None = None) -> BagTopics:
             for conn in reader.connections:
                 counts[conn.topic] = counts.get(conn.topic, 0) + conn.msgcount
             wanted = [c for c in reader.connections if c.topic in ours]
+            digests = {c.topic: Digest() for c in wanted}
+            undecodable: dict[str, list[str]] = {}     # topic -> the decoder's errors
             for conn, stamp, raw in reader.messages(connections=wanted):
-                messages[ours[conn.topic]].append(
-                    (int(stamp), reader.deserialize(raw, conn.msgtype)))
+                digests[conn.topic].add(bytes(raw))
+                try:
+                    msg = reader.deserialize(raw, conn.msgtype)
+                except Exception as exc:   # noqa: BLE001 (any decoder error: damaged bytes)
+                    undecodable.setdefault(conn.topic, []).append(repr(exc))
+                    continue
+                messages[ours[conn.topic]].append((int(stamp), msg))
     except AnyReaderError as exc:
         raise BagError(f'{folder}: cannot read the bag: {exc}') from None
-    return BagTopics(messages=messages, counts=counts)
+    try:
+        integrity = read_integrity(folder)
+    except ValueError as exc:
+        raise BagError(str(exc)) from None
+    # Per topic the first thing wrong: fewer messages than the metadata lists, else bytes
+    # other than the recorder's, else messages that do not decode.
+    problems = {topic: f'{topic}: {digest.count} of the {counts[topic]} messages the metadata '
+                'lists are readable' for topic, digest in digests.items()
+                if digest.count != counts[topic]}
+    for line in mismatches(integrity or {}, digests):
+        problems.setdefault(line.split(': ', 1)[0], line)
+    for topic, errors in undecodable.items():
+        problems.setdefault(topic, f'{topic}: {len(errors)} messages cannot be decoded '
+                            f'({errors[0]})')
+    damaged = list(problems.values())
+    if damaged and not allow_damaged:
+        raise BagError(f'{folder}: the bag is damaged: ' + '; '.join(damaged)
+                       + '. Analysing what is left would misreport the run; pass '
+                       '--allow-damaged to do it anyway.')
+    counts.update({topic: digest.count for topic, digest in digests.items()})
+    return BagTopics(messages=messages, counts=counts, damaged=damaged)
 
 
 def _stamp_ns(msg):
@@ -493,7 +530,8 @@ def analyze_bag(path: str | Path, out_dir: str | Path, name: str,
                 trajectory_name: str | None = None, options: Mapping[str, float] | None = None,
                 torque_limit: float | None = None, ja_min: float | None = None,
                 namespace: str | None = None, plots: bool = True,
-                arm: PlanarArm | None = None) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+                arm: PlanarArm | None = None,
+                allow_damaged: bool = False) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """Analyse one bag and write ``out_dir/name/``: timeseries.csv, metrics.json, plots.
 
     :param path: bag folder (or its storage file).
@@ -508,7 +546,7 @@ def analyze_bag(path: str | Path, out_dir: str | Path, name: str,
     :returns: (columns, the metrics.json record).
     :raises BagError: a bag that cannot be read or is too short for the metric windows.
     """
-    topics = read_bag(path, namespace)
+    topics = read_bag(path, namespace, allow_damaged)
     trajectory = None if trajectory_name is None else PAPER_TRAJECTORIES[trajectory_name]()
     cols, info = rebuild_series(topics, arm, trajectory)
     options = dict(METRIC_OPTIONS, **(options or {}))
@@ -528,7 +566,7 @@ def analyze_bag(path: str | Path, out_dir: str | Path, name: str,
                            **options},
               'series': {k: v for k, v in info.items() if k not in ('controller',
                                                                     'last_status')},
-              'topics': topics.counts}
+              'topics': topics.counts, 'damaged': topics.damaged}
     (folder / 'metrics.json').write_text(json.dumps(record, indent=2) + '\n')
     if plots:
         from fmtej_sim import plots as plotting   # matplotlib only when plotting
@@ -571,6 +609,8 @@ def analyze(paths: Sequence[str | Path], out_dir: str | Path, plots: bool = True
             f"rms {m['rms_error_m'] * 1e3:8.3f} mm  torque std {m['torque_std_nm']:.4f} N m  "
             f"{m['duration_s']:.2f} s, {records[name]['series']['samples']} samples, "
             f"{m['law_steps']} law steps  -> {out_dir / name}")
+        for line in records[name]['damaged']:
+            log(f'{name}: DAMAGED bag, analysed as it is: {line}')
     if len(paths) > 1:
         lines = ['# Bag comparison', '',
                  'Each row is one bag: metrics of `fmtej-analyze` on the controller samples '
@@ -622,6 +662,10 @@ def build_parser() -> argparse.ArgumentParser:
                         '--trajectory and sim/ground_truth in the bag, the series is on the '
                         "plant's steps and the error the true one, as fmtej-experiment's")
     parser.add_argument('--no-plots', action='store_true', help='skip the PNG plots')
+    parser.add_argument('--allow-damaged', action='store_true',
+                        help='analyse what a damaged bag still holds (fewer messages than its '
+                        'metadata lists, or bytes other than the recorder wrote) instead of '
+                        'refusing it; metrics.json lists the damage')
     return parser
 
 
@@ -634,7 +678,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         analyze(args.bags, args.out, plots=not args.no_plots,
                 trajectory_name=args.trajectory, options=options,
                 torque_limit=args.torque_limit, ja_min=args.ja_min, namespace=args.namespace,
-                arm=arm)
+                arm=arm, allow_damaged=args.allow_damaged)
     except (BagError, FileNotFoundError) as exc:
         print(f'fmtej-analyze: {exc}', file=sys.stderr)
         return 2

@@ -13,7 +13,9 @@ when its first message arrives, with the QoS profiles its publishers offer (what
 at close, so the bag lists every requested topic.
 
 On SIGINT or SIGTERM the node stops, takes the messages DDS already delivered to it (anything
-its readers have acknowledged), then closes the bag and logs how many messages it wrote.
+its readers have acknowledged), then closes the bag and logs how many messages it wrote. Beside
+metadata.yaml it writes ``fmtej_integrity.json`` (per topic the count and CRC-32 sum of the
+messages, :mod:`fmtej_sim.bag_integrity`), with which ``fmtej-analyze`` refuses a damaged bag.
 
 Parameters: ``bag_path`` (output folder, must not exist; ``{time}`` in it is the start time,
 ``YYYY_MM_DD-HH_MM_SS``, so each run gets a new folder: :mod:`fmtej_sim.bag_paths`; default
@@ -45,6 +47,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Float64MultiArray
 
+from fmtej_sim.bag_integrity import Digest, write_integrity
 from fmtej_sim.bag_paths import DEFAULT_BAG_PATH, new_bag_path, TIME_FIELD
 
 # The topics of the fmtej graph (docs: DESIGN topic table): name -> (message class, sensor).
@@ -173,6 +176,7 @@ class RecorderNode(Node):
         self._connections = {}                           # topic -> rosbags Connection
         self._types = {topic: ros_type_name(msg_class) for topic, (msg_class, _) in kinds.items()}
         self._counts = dict.fromkeys(self._types, 0)     # topic -> messages written
+        self._digests = {topic: Digest() for topic in self._types}
         self._written = 0
         for topic, (msg_class, sensor) in kinds.items():
             qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
@@ -205,6 +209,7 @@ class RecorderNode(Node):
 
     def _on_message(self, topic, data):
         self._writer.write(self._connection(topic), self.get_clock().now().nanoseconds, data)
+        self._digests[topic].add(data)
         self._counts[topic] += 1
         self._written += 1
 
@@ -234,6 +239,8 @@ class RecorderNode(Node):
                     self.get_logger().warn(f'{topic}: not listed in the bag ({exc})')
         writer, self._writer = self._writer, None
         writer.close()
+        # What the bag holds, so that fmtej-analyze can tell a damaged bag (bag_integrity).
+        write_integrity(self._path, self._digests)
         silent = [t for t in self._types if self._counts[t] == 0]
         self.get_logger().info(
             f'closed bag {self._path}: {self._written} messages written ('
