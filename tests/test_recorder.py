@@ -11,6 +11,7 @@
 
 import json
 import math
+import re
 from pathlib import Path
 import signal
 import subprocess
@@ -513,14 +514,38 @@ def test_analyze_refuses_a_damaged_recorded_bag_and_names_the_topic(recorded_gra
     middle = len(data) // 2
     data[middle:middle + 4096] = bytes(range(256)) * 16
     storage.write_bytes(bytes(data))
-    with pytest.raises(analyze.BagError, match='the bag is damaged: /') as refused:
+    # Where the bytes land decides how the reader fails (a record skipped, or one whose size
+    # field is now garbage): either way the topics that lost messages are named.
+    with pytest.raises(analyze.BagError, match='the bag is damaged: ') as refused:
         analyze.read_bag(bag)
     print(refused.value)
     assert '--allow-damaged' in str(refused.value)
+    assert re.search(r'/\w[\w/]*: \d+ of the \d+ messages', str(refused.value))
     # With --allow-damaged it is analysed, the damage listed in metrics.json.
     assert analyze.main([str(bag), '--out', str(tmp_path / 'out'), '--allow-damaged',
                          '--no-plots']) == 0
     record = json.loads((tmp_path / 'out' / 'bag' / 'metrics.json').read_text())
-    assert record['damaged'] and all(line.startswith('/') for line in record['damaged'])
+    assert any(line.startswith('/') for line in record['damaged']), record['damaged']
     # The intact bag passes the same check.
     assert analyze.read_bag(recorded_graph['bag']).damaged == []
+
+
+def test_a_reader_that_fails_inside_the_file_is_a_damaged_bag_not_a_traceback(tmp_path,
+                                                                               monkeypatch):
+    # A garbage size field made rosbags raise OverflowError in the middle of a bag (seen in
+    # a fresh clone's run of the test above): the messages before it are counted, the bag is
+    # refused in one line.
+    bag = write_synthetic_bag(tmp_path / 'run', synthetic_run())
+    messages = analyze.AnyReader.messages
+
+    def failing(self, *args, **kwargs):
+        for k, item in enumerate(messages(self, *args, **kwargs)):
+            if k == 1000:
+                raise OverflowError('Python int too large to convert to C ssize_t')
+            yield item
+
+    monkeypatch.setattr(analyze.AnyReader, 'messages', failing)
+    with pytest.raises(analyze.BagError, match='cannot be read past a damaged record '
+                       r'\(OverflowError') as refused:
+        analyze.read_bag(bag)
+    assert re.search(r'/fmtej/reference: \d+ of the 2500 messages', str(refused.value))

@@ -150,14 +150,18 @@ def read_bag(path: str | Path, namespace: str | None = None,
             wanted = [c for c in reader.connections if c.topic in ours]
             digests = {c.topic: Digest() for c in wanted}
             undecodable: dict[str, list[str]] = {}     # topic -> the decoder's errors
-            for conn, stamp, raw in reader.messages(connections=wanted):
-                digests[conn.topic].add(bytes(raw))
-                try:
-                    msg = reader.deserialize(raw, conn.msgtype)
-                except Exception as exc:   # noqa: BLE001 (any decoder error: damaged bytes)
-                    undecodable.setdefault(conn.topic, []).append(repr(exc))
-                    continue
-                messages[ours[conn.topic]].append((int(stamp), msg))
+            stopped = None               # why the storage could not be read to its end
+            try:
+                for conn, stamp, raw in reader.messages(connections=wanted):
+                    digests[conn.topic].add(bytes(raw))
+                    try:
+                        msg = reader.deserialize(raw, conn.msgtype)
+                    except Exception as exc:   # noqa: BLE001 (any decoder error: damage)
+                        undecodable.setdefault(conn.topic, []).append(repr(exc))
+                        continue
+                    messages[ours[conn.topic]].append((int(stamp), msg))
+            except Exception as exc:     # noqa: BLE001 (a damaged record, wherever it is)
+                stopped = repr(exc)
     except AnyReaderError as exc:
         raise BagError(f'{folder}: cannot read the bag: {exc}') from None
     try:
@@ -175,6 +179,8 @@ def read_bag(path: str | Path, namespace: str | None = None,
         problems.setdefault(topic, f'{topic}: {len(errors)} messages cannot be decoded '
                             f'({errors[0]})')
     damaged = list(problems.values())
+    if stopped is not None:
+        damaged.insert(0, f'the storage cannot be read past a damaged record ({stopped})')
     if damaged and not allow_damaged:
         raise BagError(f'{folder}: the bag is damaged: ' + '; '.join(damaged)
                        + '. Analysing what is left would misreport the run; pass '
