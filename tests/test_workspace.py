@@ -103,6 +103,11 @@ def test_package_xml_is_format_3_and_matches_setup_py(pkg):
     maintainer = root.find('maintainer')
     assert maintainer is not None and maintainer.get('email')
     assert maintainer.text.strip() == kwargs['maintainer']
+    # The project's own name, and an address that says it is a placeholder (RFC 2606
+    # .invalid, issue #15 item 7), the same in setup.py.
+    assert maintainer.text.strip() == 'fmtej maintainers'
+    assert maintainer.get('email') == kwargs['maintainer_email']
+    assert maintainer.get('email').endswith('.invalid')
     assert root.findtext('export/build_type') == 'ament_python'
     for tag in ('depend', 'exec_depend', 'test_depend', 'build_depend'):
         deps = depends(root, tag)

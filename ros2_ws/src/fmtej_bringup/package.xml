@@ -8,7 +8,7 @@
     vision, drive, controller, recorder). It holds no code, and no package depends on it, so
     the node packages' dependencies point one way (docs/architecture.md).
   </description>
-  <maintainer email="fmtej@example.org">fmtej developers</maintainer>
+  <maintainer email="replace-with-your-lab@fmtej.invalid">fmtej maintainers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>fmtej_controller</exec_depend>

@@ -16,8 +16,9 @@ setup(
     ],
     install_requires=['setuptools'],
     zip_safe=True,
-    maintainer='fmtej developers',
-    maintainer_email='fmtej@example.org',
+    maintainer='fmtej maintainers',
+    # A placeholder (RFC 2606 .invalid): the lab that runs the rig puts its contact here.
+    maintainer_email='replace-with-your-lab@fmtej.invalid',
     description='Launch files that start the fmtej nodes of several packages (the rig).',
     license='Apache-2.0',
 )

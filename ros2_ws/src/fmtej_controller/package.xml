@@ -9,7 +9,7 @@
     integrator / fuzzy MTEJ with integrator, the fuzzy gain tuner, trajectories, filters and
     metrics) and its nodes (the controller node, the Faulhaber drive node).
   </description>
-  <maintainer email="fmtej@example.org">fmtej developers</maintainer>
+  <maintainer email="replace-with-your-lab@fmtej.invalid">fmtej maintainers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>

@@ -18,8 +18,9 @@ setup(
     ],
     install_requires=['setuptools'],
     zip_safe=True,
-    maintainer='fmtej developers',
-    maintainer_email='fmtej@example.org',
+    maintainer='fmtej maintainers',
+    # A placeholder (RFC 2606 .invalid): the lab that runs the rig puts its contact here.
+    maintainer_email='replace-with-your-lab@fmtej.invalid',
     description='Fuzzy MTEJ control of underactuated arms: ROS-free core and nodes.',
     license='Apache-2.0',
     tests_require=['pytest'],

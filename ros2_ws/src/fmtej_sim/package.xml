@@ -9,7 +9,7 @@
     emulator, the offline experiment runner (fmtej-experiment) and robustness sweeps; and the
     plant node.
   </description>
-  <maintainer email="fmtej@example.org">fmtej developers</maintainer>
+  <maintainer email="replace-with-your-lab@fmtej.invalid">fmtej maintainers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>fmtej_controller</exec_depend>

@@ -8,7 +8,7 @@
     link-angle estimation, and the vision node (camera image to joint angles). Images are
     converted with numpy (no cv_bridge).
   </description>
-  <maintainer email="fmtej@example.org">fmtej developers</maintainer>
+  <maintainer email="replace-with-your-lab@fmtej.invalid">fmtej maintainers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>fmtej_controller</exec_depend>

@@ -17,8 +17,9 @@ setup(
     ],
     install_requires=['setuptools'],
     zip_safe=True,
-    maintainer='fmtej developers',
-    maintainer_email='fmtej@example.org',
+    maintainer='fmtej maintainers',
+    # A placeholder (RFC 2606 .invalid): the lab that runs the rig puts its contact here.
+    maintainer_email='replace-with-your-lab@fmtej.invalid',
     description='Marker detection, planar calibration and the vision node for fmtej.',
     license='Apache-2.0',
     tests_require=['pytest'],
