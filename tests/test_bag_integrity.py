@@ -18,7 +18,7 @@ def digest(messages):
 def test_a_bag_read_back_in_another_order_matches(tmp_path):
     write_integrity(tmp_path, {'/a': digest(MESSAGES)})
     recorded = read_integrity(tmp_path)
-    assert mismatches(recorded, {'/a': digest(reversed(MESSAGES))}) == []
+    assert mismatches(recorded, {'/a': digest(reversed(MESSAGES))}) == {}
 
 
 @pytest.mark.parametrize('read, word', [
@@ -28,7 +28,7 @@ def test_a_bag_read_back_in_another_order_matches(tmp_path):
 def test_missing_extra_and_altered_messages_are_named(tmp_path, read, word):
     write_integrity(tmp_path, {'/a': digest(MESSAGES), '/b': digest(MESSAGES)})
     found = mismatches(read_integrity(tmp_path), {'/a': digest(read), '/b': digest(MESSAGES)})
-    assert len(found) == 1 and found[0].startswith('/a: ') and word in found[0]
+    assert list(found) == ['/a'] and found['/a'].startswith('/a: ') and word in found['/a']
 
 
 def test_no_record_and_a_broken_record(tmp_path):

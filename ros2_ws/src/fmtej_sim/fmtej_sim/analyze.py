@@ -173,8 +173,8 @@ def read_bag(path: str | Path, namespace: str | None = None,
     problems = {topic: f'{topic}: {digest.count} of the {counts[topic]} messages the metadata '
                 'lists are readable' for topic, digest in digests.items()
                 if digest.count != counts[topic]}
-    for line in mismatches(integrity or {}, digests):
-        problems.setdefault(line.split(': ', 1)[0], line)
+    for topic, line in mismatches(integrity or {}, digests).items():
+        problems.setdefault(topic, line)
     for topic, errors in undecodable.items():
         problems.setdefault(topic, f'{topic}: {len(errors)} messages cannot be decoded '
                             f'({errors[0]})')

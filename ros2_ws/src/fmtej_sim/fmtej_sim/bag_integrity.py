@@ -55,18 +55,18 @@ def read_integrity(folder: str | Path) -> dict[str, dict[str, int]] | None:
         raise ValueError(f'{path}: not a readable integrity record ({exc})') from None
 
 
-def mismatches(recorded: dict[str, dict[str, int]], read: dict[str, Digest]) -> list[str]:
-    """One line per topic of ``read`` whose messages differ from what was ``recorded``: fewer
-    or more of them, or the same number with other bytes."""
-    problems = []
+def mismatches(recorded: dict[str, dict[str, int]], read: dict[str, Digest]) -> dict[str, str]:
+    """{topic: what is wrong} for each topic of ``read`` whose messages differ from what was
+    ``recorded``: fewer or more of them, or the same number with other bytes."""
+    problems = {}
     for topic, digest in read.items():
         want = recorded.get(topic)
         if want is None:
             continue
         if digest.count != want['count']:
-            problems.append(f'{topic}: {digest.count} of the {want["count"]} messages recorded '
-                            'are readable')
+            problems[topic] = (f'{topic}: {digest.count} of the {want["count"]} messages '
+                               'recorded are readable')
         elif digest.crc_sum != want['crc32_sum']:
-            problems.append(f'{topic}: all {digest.count} messages are there, but their bytes '
-                            'differ from those recorded')
+            problems[topic] = (f'{topic}: all {digest.count} messages are there, but their '
+                               'bytes differ from those recorded')
     return problems

@@ -175,8 +175,7 @@ class RecorderNode(Node):
         self._path = path
         self._connections = {}                           # topic -> rosbags Connection
         self._types = {topic: ros_type_name(msg_class) for topic, (msg_class, _) in kinds.items()}
-        self._counts = dict.fromkeys(self._types, 0)     # topic -> messages written
-        self._digests = {topic: Digest() for topic in self._types}
+        self._digests = {topic: Digest() for topic in self._types}   # count, CRC per topic
         self._written = 0
         for topic, (msg_class, sensor) in kinds.items():
             qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
@@ -210,7 +209,6 @@ class RecorderNode(Node):
     def _on_message(self, topic, data):
         self._writer.write(self._connection(topic), self.get_clock().now().nanoseconds, data)
         self._digests[topic].add(data)
-        self._counts[topic] += 1
         self._written += 1
 
     def drain(self, executor, timeout_s=DRAIN_TIMEOUT_S):
@@ -241,10 +239,11 @@ class RecorderNode(Node):
         writer.close()
         # What the bag holds, so that fmtej-analyze can tell a damaged bag (bag_integrity).
         write_integrity(self._path, self._digests)
-        silent = [t for t in self._types if self._counts[t] == 0]
+        counts = {t: d.count for t, d in self._digests.items()}
+        silent = [t for t, n in counts.items() if n == 0]
         self.get_logger().info(
             f'closed bag {self._path}: {self._written} messages written ('
-            + ', '.join(f'{t} {self._counts[t]}' for t in self._types) + ')'
+            + ', '.join(f'{t} {n}' for t, n in counts.items()) + ')'
             + (f'; no message on {", ".join(silent)}' if silent else ''))
 
 
