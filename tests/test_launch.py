@@ -9,6 +9,7 @@ nodes and files are checked by reading them.
 """
 
 import ast
+import importlib.util
 from pathlib import Path
 
 import pytest
@@ -116,3 +117,18 @@ def test_launch_file_starts_installed_nodes_with_installed_yaml(path):
                 and const.value.endswith('.yaml'):
             name = const.value.rsplit('/', 1)[-1]
             assert list(INSTALL.glob(f'*/share/*/config/{name}')), f'{path.name}: {name}?'
+
+
+@pytest.mark.skipif(importlib.util.find_spec('launch') is not None,
+                    reason='launch is installed: the files describe for real there')
+@pytest.mark.parametrize('path', LAUNCH_FILES, ids=[p.name for p in LAUNCH_FILES])
+def test_without_launch_a_launch_file_imports_and_says_what_to_use(path):
+    # The wheel environment has no launch: each file must still import (its own imports and
+    # fmtej_controller.launching's), and asking for its description says what to use instead.
+    from fmtej_controller.launching import NO_LAUNCH
+    spec = importlib.util.spec_from_file_location(path.stem.replace('.', '_'), path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    with pytest.raises(RuntimeError) as refused:
+        module.generate_launch_description()
+    assert str(refused.value).startswith(NO_LAUNCH)

@@ -32,6 +32,8 @@ def test_mypy_finds_no_type_error_in_the_pure_modules(tmp_path):
     paths = ':'.join(str(SRC / package) for package in PACKAGES)
     result = subprocess.run(
         [sys.executable, '-m', 'mypy', '--python-version', '3.11', '--ignore-missing-imports',
+         # The packages' launch/ folders on MYPYPATH are no 'launch' package (ROS's).
+         '--no-namespace-packages',
          '--follow-imports=silent', '--no-site-packages', '--cache-dir', str(tmp_path),
          *map(str, pure_modules())],
         capture_output=True, text=True, env={'MYPYPATH': paths, 'PATH': '/usr/bin:/bin'},

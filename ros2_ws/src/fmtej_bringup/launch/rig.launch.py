@@ -20,13 +20,13 @@ so that this file still imports in the wheel environment, where launch does not 
 """
 
 try:
-    from launch import LaunchDescription
-    from launch.actions import DeclareLaunchArgument, OpaqueFunction
     from launch.substitutions import LaunchConfiguration
     from launch_ros.actions import LifecycleNode, Node
     from launch_ros.substitutions import FindPackageShare
-except ImportError:  # no launch / launch_ros wheels on PyPI
-    LaunchDescription = None
+except ImportError:  # no launch / launch_ros wheels: describe() says so
+    pass
+
+from fmtej_controller.launching import describe
 
 ARGUMENTS = {'serial_port': '/dev/ttyUSB0', 'baud': '115200', 'camera_source': '/dev/video0',
              'camera_info': '', 'controller': 'fmtej_rig',
@@ -68,10 +68,4 @@ def _nodes(context):
 
 def generate_launch_description():
     """Declare the arguments, then start the rig's nodes (the drive left unconfigured)."""
-    if LaunchDescription is None:
-        raise RuntimeError(
-            'launching needs the ROS 2 launch and launch_ros packages (ros-jazzy-launch-ros on '
-            'Ubuntu); they have no PyPI wheels, so use a ROS 2 Jazzy install or the Docker image')
-    return LaunchDescription(
-        [DeclareLaunchArgument(name, default_value=value) for name, value in ARGUMENTS.items()]
-        + [OpaqueFunction(function=_nodes)])
+    return describe(ARGUMENTS, _nodes)

@@ -11,13 +11,13 @@ The imports are guarded so that this file still imports in the wheel environment
 """
 
 try:
-    from launch import LaunchDescription
-    from launch.actions import DeclareLaunchArgument, OpaqueFunction
     from launch.substitutions import LaunchConfiguration
     from launch_ros.actions import Node
     from launch_ros.substitutions import FindPackageShare
-except ImportError:  # no launch / launch_ros wheels on PyPI
-    LaunchDescription = None
+except ImportError:  # no launch / launch_ros wheels: describe() says so
+    pass
+
+from fmtej_controller.launching import describe
 
 ARGUMENTS = {'controller': 'fmtej_rig', 'trajectory': 'case2', 'use_sim_time': 'false',
              'params_file': ''}
@@ -37,10 +37,4 @@ def _nodes(context):
 
 def generate_launch_description():
     """Declare the arguments, then start the controller they describe."""
-    if LaunchDescription is None:
-        raise RuntimeError(
-            'launching needs the ROS 2 launch and launch_ros packages (ros-jazzy-launch-ros on '
-            'Ubuntu); they have no PyPI wheels, so use a ROS 2 Jazzy install or the Docker image')
-    return LaunchDescription(
-        [DeclareLaunchArgument(name, default_value=value) for name, value in ARGUMENTS.items()]
-        + [OpaqueFunction(function=_nodes)])
+    return describe(ARGUMENTS, _nodes)

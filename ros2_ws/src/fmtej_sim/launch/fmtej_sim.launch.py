@@ -14,13 +14,13 @@ guarded so that this file still imports there (tests parse and import it).
 """
 
 try:
-    from launch import LaunchDescription
-    from launch.actions import DeclareLaunchArgument, OpaqueFunction
     from launch.substitutions import LaunchConfiguration
     from launch_ros.actions import Node
     from launch_ros.substitutions import FindPackageShare
-except ImportError:  # no launch / launch_ros wheels on PyPI
-    LaunchDescription = None
+except ImportError:  # no launch / launch_ros wheels: describe() says so
+    pass
+
+from fmtej_controller.launching import describe
 
 ARGUMENTS = {'preset': 'rig', 'controller': 'fmtej_rig', 'trajectory': 'case2',
              'control_rate_hz': '500.0', 'time_scale': '1.0', 'bag_path': ''}
@@ -51,11 +51,4 @@ def _nodes(context):
 
 def generate_launch_description():
     """Declare the arguments, then start the nodes they choose."""
-    if LaunchDescription is None:
-        raise RuntimeError(
-            'launching needs the ROS 2 launch and launch_ros packages (ros-jazzy-launch-ros on '
-            'Ubuntu); they have no PyPI wheels, so use a ROS 2 Jazzy install, the Docker image, '
-            'or fmtej-graph in the wheel environment')
-    return LaunchDescription(
-        [DeclareLaunchArgument(name, default_value=value) for name, value in ARGUMENTS.items()]
-        + [OpaqueFunction(function=_nodes)])
+    return describe(ARGUMENTS, _nodes, ', or fmtej-graph in the wheel environment')

@@ -20,18 +20,17 @@ try:
     from launch.substitutions import PythonExpression
     from launch_ros.actions import Node
     from launch_ros.substitutions import FindPackageShare
-except ImportError:  # no launch / launch_ros wheels on PyPI
-    LaunchDescription = None
+except ImportError:  # no launch / launch_ros wheels: require_launch() says so
+    pass
+
+from fmtej_controller.launching import require_launch
 
 PACKAGE = 'fmtej_vision'
 
 
 def generate_launch_description():
     """Return the launch description: the vision node, optionally with a calibration file."""
-    if LaunchDescription is None:
-        raise RuntimeError(
-            'launching needs the ROS 2 launch and launch_ros packages (ros-jazzy-launch-ros on '
-            'Ubuntu); they have no PyPI wheels, so use a ROS 2 Jazzy install or the Docker image')
+    require_launch()
     params = PathJoinSubstitution([FindPackageShare(PACKAGE), 'config', 'fmtej_vision.yaml'])
     calibration = LaunchConfiguration('calibration')
     given = PythonExpression(["'", calibration, "' != ''"])
