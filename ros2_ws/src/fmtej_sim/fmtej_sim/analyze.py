@@ -153,7 +153,7 @@ def read_bag(path: str | Path, namespace: str | None = None,
             stopped = None               # why the storage could not be read to its end
             try:
                 for conn, stamp, raw in reader.messages(connections=wanted):
-                    digests[conn.topic].add(bytes(raw))
+                    digests[conn.topic].add(raw)
                     try:
                         msg = reader.deserialize(raw, conn.msgtype)
                     except Exception as exc:   # noqa: BLE001 (any decoder error: damage)

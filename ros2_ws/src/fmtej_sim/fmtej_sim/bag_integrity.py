@@ -24,7 +24,7 @@ class Digest:
         self.count = 0
         self.crc_sum = 0
 
-    def add(self, data: bytes) -> None:
+    def add(self, data: bytes | bytearray | memoryview) -> None:
         self.count += 1
         self.crc_sum += zlib.crc32(data)
 
