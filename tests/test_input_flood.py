@@ -101,7 +101,8 @@ def test_the_control_step_and_the_diagnostics_run_through_a_flood():
                       f'{float(v["joint_states_taken_hz"]):.0f} taken, {v["rate_hz"]} steps/s'
                       for _, _, v in flooded))
     assert end - start >= 0.5 * FLOOD_S and max(gaps) < 2.0
-    assert all(m.startswith('running') for _, m, _ in flooded[:-1]), [m for _, m, _ in flooded]
+    assert all(m.startswith('running') for _, m, _ in flooded[:-1]), [
+        m.split('; input flood')[0] for _, m, _ in flooded]     # the status before the flood's
     steps = [float(v['rate_hz']) for _, _, v in flooded[1:]]
     sent = sum(start <= t <= end for t in commands) / (end - start)
     print(f'commands during the flood: {sent:.0f}/s; control steps {steps}')
