@@ -8,11 +8,24 @@ started any other way with a message that says so, instead of a wall of import e
 import importlib.util
 import os
 from pathlib import Path
+import shutil
+import tempfile
 
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 INSTALL = REPO / 'ros2_ws' / 'install'
+
+
+def pytest_configure(config):
+    """A private ROS_HOME for the session (and every process it starts): no test reads a
+    user's files there (the drive's shoulder home, $ROS_HOME/fmtej) or leaves logs in ~/.ros."""
+    os.environ['ROS_HOME'] = config._fmtej_ros_home = tempfile.mkdtemp(
+        prefix='fmtej-test-ros-home-')
+
+
+def pytest_unconfigure(config):
+    shutil.rmtree(getattr(config, '_fmtej_ros_home', ''), ignore_errors=True)
 
 
 def pytest_sessionstart(session):

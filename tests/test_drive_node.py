@@ -40,7 +40,8 @@ class Harness:
         self.context = Context()
         rclpy.init(context=self.context)
         overrides = dict(port=self.emulator.path, rate_hz=100.0, reply_timeout_s=0.05,
-                         command_timeout_s=0.2, joint_offset_rad=-0.68, slow_query_every=5)
+                         command_timeout_s=0.2, joint_offset_rad=-0.68, slow_query_every=5,
+                         home_file=str(tmp_path / 'shoulder_home.yaml'))
         overrides.update(params)
         self.node = DriveNode(context=self.context, parameter_overrides=[
             Parameter(k, value=v) for k, v in overrides.items()])
@@ -79,6 +80,13 @@ class Harness:
         while not condition():
             assert time.monotonic() < end, 'condition not reached'
             self.spin(0.01, command)
+
+    def call(self, service, seconds=5.0, command=None):
+        """Call the drive's Trigger service ``service``; its response."""
+        client = self.peer.create_client(Trigger, f'fmtej_drive/{service}')
+        future = client.call_async(Trigger.Request())
+        self.spin_until(future.done, seconds, command=command)
+        return future.result()
 
     def close(self):
         self.executor.shutdown()
@@ -327,10 +335,8 @@ def test_the_estop_disables_the_drive_at_the_next_cycle_and_latches_until_reset(
     status = h.node.diagnostics()
     assert status.level == DiagnosticStatus.ERROR and 'reset with ~/reset_estop' in status.message
     # Reset: enabled at zero output; the command from before the stop does not come back.
-    client = h.peer.create_client(Trigger, 'fmtej_drive/reset_estop')
-    future = client.call_async(Trigger.Request())
-    h.spin_until(future.done, 5.0)
-    assert future.result().success and 'reset' in future.result().message
+    answer = h.call('reset_estop')
+    assert answer.success and 'reset' in answer.message
     h.spin_until(lambda: d.enabled, 5.0)
     h.spin(0.3)
     assert d.u_value == 0
@@ -340,9 +346,7 @@ def test_the_estop_disables_the_drive_at_the_next_cycle_and_latches_until_reset(
 def test_activate_is_refused_while_the_estop_is_engaged(harness):
     h, d = harness, harness.drive
     h.node.trigger_configure()
-    client = h.peer.create_client(Trigger, 'fmtej_drive/estop')
-    future = client.call_async(Trigger.Request())
-    h.spin_until(future.done, 5.0)
+    assert h.call('estop').success
     h.node.trigger_activate()
     assert h.state == 'inactive' and not d.enabled
     assert 'e-stop' in h.node.diagnostics().message
@@ -423,3 +427,93 @@ def test_an_unexpected_error_on_the_cycle_thread_disables_the_drive(harness):
     assert not d.enabled and d.u_value == 0
     status = h.node.diagnostics()
     assert status.level == DiagnosticStatus.ERROR and 'injected' in status.message
+
+
+def _home_value(status, key):
+    return next((kv.value for kv in status.values if kv.key == key), None)
+
+
+def test_mechanical_homing_zeroes_the_shoulder_and_survives_a_restart_of_the_node(tmp_path):
+    h = Harness(tmp_path, home_source='mechanical', home_reference_rad=0.25)
+    try:
+        d = h.drive
+        with d.lock:
+            d.motor_angle = 3.0 * MODEL.gear_ratio      # 3 rad of the gearhead from power-up
+        h.node.trigger_configure()
+        h.node.trigger_activate()
+        h.spin_until(lambda: _joint_angle(h) is not None, 5.0)
+        assert abs(_joint_angle(h) - (3.0 - 0.68)) < 1e-2      # joint_offset_rad, not homed
+        assert 'not homed' in _home_value(h.node.diagnostics(), 'home')
+        # Refused while a torque is being applied.
+        refused = h.call('home', command=TAU)
+        assert not refused.success and 'effort command' in refused.message
+        h.spin(0.5)                                  # the command times out: zero output
+        answer = h.call('home')
+        assert answer.success, answer.message
+        h.spin_until(lambda: abs(_joint_angle(h) - 0.25) < 1e-3, 5.0)
+        assert 'home from mechanical' in _home_value(h.node.diagnostics(), 'home')
+    finally:
+        h.close()
+    # A new drive node on the same home file reads the same angle without homing.
+    h = Harness(tmp_path)
+    try:
+        d = h.drive
+        with d.lock:
+            d.motor_angle = 3.0 * MODEL.gear_ratio
+        h.node.trigger_configure()
+        h.node.trigger_activate()
+        h.spin_until(lambda: _joint_angle(h) is not None, 5.0)
+        assert abs(_joint_angle(h) - 0.25) < 1e-3
+    finally:
+        h.close()
+
+
+def test_vision_homing_takes_the_cameras_still_shoulder_and_the_check_flags_a_lost_home(
+        tmp_path):
+    h = Harness(tmp_path, home_source='vision')
+    try:
+        d = h.drive
+        vision = h.peer.create_publisher(JointState, 'vision/joint_states',
+                                         qos_profile_sensor_data)
+        h.node.trigger_configure()
+        h.node.trigger_activate()
+        h.spin_until(lambda: _joint_angle(h) is not None, 5.0)
+        refused = h.call('home')
+        assert not refused.success and 'camera samples' in refused.message
+        seen = [0.40]
+
+        def spin_seeing(seconds):
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                vision.publish(JointState(name=['shoulder_vision', 'elbow'],
+                                          position=[seen[0], 0.1]))
+                h.spin(0.02)
+
+        spin_seeing(0.6)
+        answer = h.call('home')
+        assert answer.success, answer.message
+        h.spin_until(lambda: abs(_joint_angle(h) - 0.40) < 1e-3, 5.0)
+        spin_seeing(0.2)
+        assert _home_value(h.node.diagnostics(), 'home_check') is None
+        # The drive "power-cycled": its count restarts, the stored home is now wrong by
+        # 0.3 rad and the camera's view shows it.
+        with d.lock:
+            d.motor_angle -= 0.3 * MODEL.gear_ratio
+        spin_seeing(0.3)
+        status = h.node.diagnostics()
+        check = _home_value(status, 'home_check')
+        assert status.level == DiagnosticStatus.WARN and check and 'home again' in check
+        assert '-0.300' in check
+    finally:
+        h.close()
+
+
+def test_a_damaged_home_file_fails_configure_instead_of_reading_as_zero(tmp_path):
+    (tmp_path / 'shoulder_home.yaml').write_text('offset_rad: [oops\n')
+    h = Harness(tmp_path)
+    try:
+        h.node.trigger_configure()
+        assert h.state == 'unconfigured'
+        assert 'home file' in h.node._status and 'damaged' in h.node._status
+    finally:
+        h.close()

@@ -7,6 +7,7 @@ import pytest
 
 from fmtej_controller.arm import forward_kinematics, uniform_arm
 from fmtej_controller.laws import law_config, TaskSpaceController
+from fmtej_controller.safety import JointLimits
 from fmtej_controller.sampling import SampledController
 from fmtej_controller.supervisor import LockstepTicks, ReferenceSource, Supervisor, TimingStats
 from fmtej_controller.trajectories import PAPER_TRAJECTORIES
@@ -18,13 +19,13 @@ Q = [-0.68, 1.57]
 STALE = 0.05
 
 
-def make(trajectory='case2', lockstep=False):
+def make(trajectory='case2', lockstep=False, limits=None):
     clock, steady = ManualClock(100.0), ManualClock(5.0)
     law = TaskSpaceController(ARM, law_config('fmtej', dt=0.001))
     sampled = SampledController(law, 0.001)
     ref = ReferenceSource(PAPER_TRAJECTORIES[trajectory]() if trajectory else None, ARM)
     sup = Supervisor(sampled, ref, ('shoulder', 'elbow'), clock, steady, STALE, 10.0,
-                     lockstep=lockstep)
+                     lockstep=lockstep, limits=limits)
     return sup, clock, steady
 
 
@@ -171,3 +172,21 @@ def test_a_lockstep_tick_waits_for_the_samples_it_announces_and_is_answered_once
     assert ticks.due(1_000_000, 0) is None and ticks.pending is None     # answered once
     assert 'need [tick, time, shoulder stamp, elbow stamp]' in ticks.offer([1, 2, 3])
     assert ticks.pending is None                     # a malformed tick is not kept
+
+
+def test_the_mirrored_soft_limits_zero_a_law_torque_pushing_the_shoulder_out():
+    """The controller mirrors the drive's limits: at the upper limit (q1 = -0.68 rad here) the
+    law's first torque for case 2 (positive: it turns the shoulder further up) goes out as zero
+    and the status says so; inside the limits it passes unchanged."""
+    free, clock, _ = make()
+    sample(free, clock, 100.0)
+    tau = free.tick(100.0).out.tau[0]
+    assert tau > 0.0
+    sup, clock, _ = make(limits=JointLimits(-3.0, -0.68, 10.0))
+    sample(sup, clock, 100.0)
+    limited = sup.tick(100.0)
+    assert limited.out.tau[0] == 0.0 and not limited.zero
+    assert sup.status.startswith('soft limit: zero torque (position -0.680 rad at the upper')
+    wide, clock, _ = make(limits=JointLimits(-3.0, 3.0, 10.0))
+    sample(wide, clock, 100.0)
+    assert wide.tick(100.0).out.tau[0] == tau and wide.status == 'running'

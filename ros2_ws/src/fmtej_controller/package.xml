@@ -27,6 +27,8 @@
   <exec_depend>python3-networkx</exec_depend>
   <!-- The Faulhaber drive node talks to the motion controller over a serial line (pyserial). -->
   <exec_depend>python3-serial</exec_depend>
+  <!-- The drive node's home file (fmtej_controller.homing). -->
+  <exec_depend>python3-yaml</exec_depend>
   <!-- scikit-fuzzy itself has no rosdep key (none in ros/rosdistro rosdep/python.yaml), so it
        cannot be declared here without breaking `rosdep install`: it is installed by pip
        (requirements.txt, docker/Dockerfile: pip install scikit-fuzzy==0.5.0). -->

@@ -46,6 +46,7 @@ from fmtej_controller.node_runner import (declare_parameters, diagnostics_messag
 from fmtej_controller.parameters import ARM_PARAMETERS, parameter_specs
 from fmtej_controller.registry import build_controller, controller_config
 from fmtej_controller.rig import rig_arm_fields
+from fmtej_controller.safety import shoulder_limits
 from fmtej_controller.sampling import (input_report, InputGuard, ns_to_time,
                                        SampledController, stamp_to_ns)
 from fmtej_controller.supervisor import (LockstepTicks, ReferenceSource, Supervisor,
@@ -141,7 +142,9 @@ class ControllerNode(Node):
                                clock=self._now, steady=time.monotonic,
                                stale_timeout=gp('stale_timeout_s').value,
                                setpoint_rate=gp('setpoint_rate').value,
-                               lockstep=self._lockstep)
+                               lockstep=self._lockstep,
+                               limits=shoulder_limits(gp('position_limits_rad').value,
+                                                      gp('velocity_limit_radps').value))
         # Live parameter changes from here on (every parameter is declared by now).
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)

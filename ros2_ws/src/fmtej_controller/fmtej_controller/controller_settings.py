@@ -14,10 +14,13 @@ from typing import Any, Mapping, Optional, Sequence
 from fmtej_controller.laws import ControlConfigError, INTERNAL_NAMES
 from fmtej_controller.parameters import described
 from fmtej_controller.registry import CONTROLLER_NAMES, controller_config
+from fmtej_controller.rig import rig_shoulder_limits
 from fmtej_controller.trajectories import PAPER_TRAJECTORIES
 
 TRIGGERS = ('timer', 'sample')
 """What steps the law outside lockstep (the ``trigger`` parameter)."""
+
+_URDF_LIMITS = rig_shoulder_limits()
 
 JOINT_NAMES = ('shoulder', 'elbow')
 """The rig's joints, in the order of the arm model (joint 0 active, joint 1 passive): the
@@ -85,6 +88,15 @@ class NodeSettings:
         -1.0, "for a controller with an observer (fmtej_rig): how far ahead it predicts the "
         "state, the loop's actuation delay; < 0: the controller's own (1.5 ms)", unit='s',
         low=-1.0, high=0.5, read_only=True)
+    position_limits_rad: tuple = described(
+        (_URDF_LIMITS.lower, _URDF_LIMITS.upper), "the shoulder's soft position limits "
+        '[lower, upper], mirrored from the drive node (the same default, the URDF\'s): a law '
+        'torque pushing the shoulder further beyond one is sent as zero', unit='rad',
+        read_only=True)
+    velocity_limit_radps: float = described(
+        _URDF_LIMITS.velocity, "the shoulder's soft speed limit, mirrored from the drive node "
+        "(default the URDF's): a law torque speeding the shoulder up beyond it is sent as zero",
+        unit='rad/s', low=1e-3, high=1e4, read_only=True)
     joint_names: tuple = described(
         JOINT_NAMES, "the names of the arm model's joints in the joint messages, in model "
         'order (the active shoulder, then the passive elbow)', read_only=True)

@@ -32,6 +32,14 @@ drive at the next cycle and latches: commands are ignored (the cycle keeps readi
 publishing) until ``~/reset_estop`` (std_srvs/Trigger), which enables the drive at zero output;
 the next command then acts.
 
+Homing (:mod:`fmtej_controller.homing`): ``~/home`` (std_srvs/Trigger), with the arm at rest
+and no torque applied, makes the shoulder read the reference of ``home_source``: the camera's
+shoulder (``vision_shoulder_name`` on ``vision/joint_states``) or a mechanical reference at
+``home_reference_rad``. The offset goes to ``home_file``, which each configure reads (so a
+restart of the node keeps it; ``joint_offset_rad`` applies only without one). A power cycle of
+the drive restarts its count: whenever the camera and the encoder both see the arm at rest,
+/diagnostics compares them and warns (``home_check``) beyond ``home_check_tolerance_rad``.
+
 Serial I/O runs on the cycle's thread only (the lifecycle transitions do theirs once it has
 stopped); the command callback hands the newest torque over through a lock-protected slot
 (with ``send_on_command`` it also wakes the thread, which sends it at once). Every wait for a
@@ -42,6 +50,8 @@ round trips, current, temperature and status bits (OST and TEM are read every
 ``slow_query_every`` cycles, alternately).
 """
 
+import collections
+from pathlib import Path
 import threading
 import time
 
@@ -53,13 +63,14 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray
 from std_srvs.srv import Trigger
 
+from fmtej_controller import homing
 from fmtej_controller.faulhaber import (decode_status, DriveConfigError, DriveCycle,
                                         DrivePortError, FaulhaberClient, FaulhaberError,
                                         MotorModel, STRATEGIES)
 from fmtej_controller.node_runner import declare_parameters, effort_command, run_node
 from fmtej_controller.parameters import parameter_specs
 from fmtej_controller.rig import rig_shoulder_limits
-from fmtej_controller.safety import EStop, JointLimits, LimitsError, limited_torque
+from fmtej_controller.safety import EStop, limited_torque, LimitsError, shoulder_limits
 
 OVERTEMPERATURE_BIT = 7
 
@@ -111,8 +122,26 @@ class DriveNode(LifecycleNode):
             description='how a torque is made: voltage (VOLTMOD + back-EMF compensation) '
                         'or velocity_saturation (CONTMOD, current limit = |i|)', **ro))
         self.declare_parameter('joint_offset_rad', 0.0, ParameterDescriptor(
-            description='joint angle at encoder position 0 (the drive counts from power-up)',
+            description='joint angle at encoder position 0 (the drive counts from power-up) '
+                        'when there is no home file; ~/home finds and stores it', **ro))
+        self.declare_parameter('home_file', '', ParameterDescriptor(
+            description='YAML file ~/home writes and configure reads the shoulder\'s home '
+                        'from (\'\': $ROS_HOME/fmtej/shoulder_home.yaml, ROS_HOME defaulting '
+                        'to ~/.ros)', **ro))
+        self.declare_parameter('home_source', 'vision', ParameterDescriptor(
+            description='what ~/home takes the shoulder angle from: vision (the camera\'s '
+                        'shoulder on vision/joint_states) or mechanical (the arm resting at '
+                        'home_reference_rad)'))
+        self.declare_parameter('home_reference_rad', 0.0, ParameterDescriptor(
+            description='with home_source mechanical: the shoulder angle of the mechanical '
+                        'reference the arm rests at when ~/home is called (rad)'))
+        self.declare_parameter('vision_shoulder_name', 'shoulder_vision', ParameterDescriptor(
+            description='JointState name of the camera\'s shoulder on vision/joint_states',
             **ro))
+        self.declare_parameter('home_check_tolerance_rad', 0.05, ParameterDescriptor(
+            description='the encoder and the camera disagreeing by more (arm at rest): '
+                        '/diagnostics warns that the home is wrong (rad)',
+            floating_point_range=_frange(1e-4, 3.2)))
         self.declare_parameter('read_current', True, ParameterDescriptor(
             description='query GRC every cycle (else effort from the commanded current)', **ro))
         self.declare_parameter('pipeline_queries', False, ParameterDescriptor(
@@ -144,6 +173,12 @@ class DriveNode(LifecycleNode):
         self.create_subscription(Bool, 'estop', self._on_estop_topic, reliable)
         self.create_service(Trigger, '~/estop', self._on_estop_service)
         self.create_service(Trigger, '~/reset_estop', self._on_reset_estop)
+        self.create_service(Trigger, '~/home', self._on_home)
+        self.create_subscription(JointState, 'vision/joint_states', self._on_vision,
+                                 qos_profile_sensor_data)
+        self._vision = collections.deque(maxlen=256)   # (monotonic receive s, shoulder rad)
+        self._home = None             # the HomeRecord in use, None: joint_offset_rad
+        self._home_mismatch = None    # why the encoder and the camera disagree, if they do
         self._estop = EStop()
         self._disabled_by_estop = False
         self._limited = None          # why the last torque was zeroed by a soft limit, if it was
@@ -186,6 +221,18 @@ class DriveNode(LifecycleNode):
                                      bytesize=8, parity='N', stopbits=1,
                                      timeout=float(gp('reply_timeout_s').value),
                                      write_timeout=WRITE_TIMEOUT_S)
+
+    def _home_file(self):
+        path = self.get_parameter('home_file').value
+        return homing.default_home_file() if not path else Path(path)
+
+    def _home_note(self):
+        home = self._home
+        if home is None:
+            return (f'not homed: joint_offset_rad {self.get_parameter("joint_offset_rad").value:g}'
+                    ' rad (call ~/home)')
+        return (f'home from {home.source} at {home.homed_at} (offset {home.offset_rad:.4f} rad; '
+                'valid while the drive stayed powered)')
 
     def _close_port(self):
         if self._port is not None:
@@ -238,14 +285,20 @@ class DriveNode(LifecycleNode):
         strategy = gp('torque_strategy').value
         try:
             model = self._model()
-            lower, upper = (list(gp('position_limits_rad').value) + [None, None])[:2]
             try:
-                self._limits = JointLimits(lower, upper, gp('velocity_limit_radps').value)
+                self._limits = shoulder_limits(gp('position_limits_rad').value,
+                                               gp('velocity_limit_radps').value)
             except LimitsError as exc:
-                raise DriveConfigError(f'position_limits_rad / velocity_limit_radps: {exc}')
+                raise DriveConfigError(str(exc))
             if strategy not in STRATEGIES:
                 raise DriveConfigError(f'torque_strategy must be one of {STRATEGIES}, got '
                                        f'{strategy!r}')
+            try:
+                self._home = homing.load_home(self._home_file())
+            except homing.HomingError as exc:
+                raise DriveConfigError(str(exc))
+            offset = (gp('joint_offset_rad').value if self._home is None
+                      else self._home.offset_rad)
         except DriveConfigError as exc:
             self._status = f'configure failed: {exc}'
             self.get_logger().error(self._status)
@@ -259,7 +312,7 @@ class DriveNode(LifecycleNode):
             return TransitionCallbackReturn.FAILURE
         node = int(gp('node_number').value)
         client = FaulhaberClient(self._port, node=None if node < 0 else node)
-        self._cycle = DriveCycle(client, model, strategy, gp('joint_offset_rad').value,
+        self._cycle = DriveCycle(client, model, strategy, offset,
                                  gp('read_current').value, gp('pipeline_queries').value)
         try:
             self._port.reset_input_buffer()
@@ -272,7 +325,7 @@ class DriveNode(LifecycleNode):
         self._fault = ''
         self._status = f'configured ({self._version}), drive disabled'
         self.get_logger().info(f'drive on {gp("port").value} at {gp("baud").value} baud: '
-                               f'{self._version}; strategy {strategy}')
+                               f'{self._version}; strategy {strategy}; {self._home_note()}')
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state):
@@ -393,6 +446,70 @@ class DriveNode(LifecycleNode):
         if was:
             self.get_logger().info(response.message)
         return response
+
+    def _on_vision(self, msg):
+        name = self.get_parameter('vision_shoulder_name').value
+        if name in msg.name:
+            i = msg.name.index(name)
+            if i < len(msg.position):
+                self._vision.append((time.monotonic(), float(msg.position[i])))
+
+    def _home_reference(self, now):
+        """The shoulder angle ~/home zeroes on, from ``home_source``."""
+        source = self.get_parameter('home_source').value
+        if source == 'vision':
+            return source, homing.vision_reference(list(self._vision), now)
+        if source == 'mechanical':
+            return source, float(self.get_parameter('home_reference_rad').value)
+        raise homing.HomingError(f'home_source must be one of {homing.HOME_SOURCES}, got '
+                                 f'{source!r}')
+
+    def _on_home(self, request, response):
+        """Zero the shoulder on the reference; the arm must be still and unpowered (no
+        command being applied). Stored in the home file, used from the next reading on."""
+        del request
+        response.success = False
+        reading, cycle = self._reading, self._cycle
+        with self._slot:
+            command, command_time = self._command, self._command_time
+        commanded = (command_time is not None and command != 0.0 and time.monotonic()
+                     - command_time <= self.get_parameter('command_timeout_s').value)
+        try:
+            if self._io is None or reading is None or cycle is None:
+                raise homing.HomingError('homing needs the drive active (its readings): '
+                                         'configure and activate it first')
+            if commanded and not self._estop.engaged:
+                raise homing.HomingError('an effort command is being applied: stop the '
+                                         'controller (or engage the e-stop) so the arm rests, '
+                                         'then home')
+            if abs(reading.velocity) > 0.01:
+                raise homing.HomingError(f'the shoulder moves ({reading.velocity:.3f} rad/s): '
+                                         'let it come to rest, then home')
+            source, reference = self._home_reference(time.monotonic())
+            offset = homing.home_offset(reference, reading.position - cycle.joint_offset)
+            record = homing.new_record(offset, source, reference)
+            homing.save_home(self._home_file(), record)
+        except homing.HomingError as exc:
+            response.message = str(exc)
+            self.get_logger().error(f'~/home refused: {exc}')
+            return response
+        cycle.joint_offset = offset     # the cycle's thread reads it at its next reading
+        self._home, self._home_mismatch = record, None
+        response.success = True
+        response.message = (f'homed from {source}: the shoulder reads {reference:.4f} rad now '
+                            f'(offset {offset:.4f} rad, stored in {self._home_file()})')
+        self.get_logger().info(response.message)
+        return response
+
+    def _check_home(self, reading):
+        """Compare the encoder with the camera while the arm is still (both fresh)."""
+        if reading is None or abs(reading.velocity) > 0.01 or not self._vision:
+            return
+        seen_at, vision = self._vision[-1]
+        if time.monotonic() - seen_at > 0.5:
+            return
+        self._home_mismatch = homing.home_mismatch(
+            reading.position, vision, self.get_parameter('home_check_tolerance_rad').value)
 
     def _send(self, reading, zero=False):
         wanted = 0.0 if zero else self._wanted_torque()
@@ -558,6 +675,10 @@ class DriveNode(LifecycleNode):
             values.append(KeyValue(key='limited', value=','.join(self._last_cmd.limited)))
         if self._limited is not None:
             values.append(KeyValue(key='soft_limit', value=self._limited))
+        self._check_home(self._reading)
+        values.append(KeyValue(key='home', value=self._home_note()))
+        if self._home_mismatch is not None:
+            values.append(KeyValue(key='home_check', value=self._home_mismatch))
         if self._temperature is not None:
             values.append(KeyValue(key='temperature_c', value=str(self._temperature)))
         if self._ost is not None:
@@ -571,7 +692,8 @@ class DriveNode(LifecycleNode):
                 message = (f'{self._estop.reason}: drive '
                            f'{"disabled" if self._disabled_by_estop else "being disabled"}, '
                            'commands ignored; reset with ~/reset_estop')
-        elif self._status == 'active' and self._limited is None:
+        elif (self._status == 'active' and self._limited is None
+              and self._home_mismatch is None):
             level = DiagnosticStatus.OK
         else:
             level = DiagnosticStatus.WARN

@@ -11,6 +11,7 @@
 
 from dataclasses import dataclass
 import math
+from typing import Sequence
 
 
 class LimitsError(ValueError):
@@ -39,6 +40,18 @@ class JointLimits:
                               f'upper one ({self.upper})')
         if not self.velocity > 0.0:
             raise LimitsError(f'the velocity limit must be > 0, got {self.velocity}')
+
+
+def shoulder_limits(positions: Sequence[float], velocity: float) -> JointLimits:
+    """The :class:`JointLimits` of the node parameters ``position_limits_rad`` ([lower, upper])
+    and ``velocity_limit_radps`` (the drive node's and the controller node's); a
+    :class:`LimitsError` names them."""
+    try:
+        if len(positions) != 2:
+            raise LimitsError(f'two values [lower, upper] are needed, got {list(positions)}')
+        return JointLimits(float(positions[0]), float(positions[1]), float(velocity))
+    except (LimitsError, TypeError, ValueError) as exc:
+        raise LimitsError(f'position_limits_rad / velocity_limit_radps: {exc}') from exc
 
 
 def limited_torque(tau: float, position: float, velocity: float,

@@ -28,6 +28,7 @@ import numpy as np
 
 from fmtej_controller.arm import task_position
 from fmtej_controller.laws import MeasurementError
+from fmtej_controller.safety import JointLimits, limited_torque
 from fmtej_controller.sampling import ns_to_time, SampleRefused
 from fmtej_controller.trajectories import (Constant, ExponentialStep, TaskTrajectory, Vector)
 
@@ -129,12 +130,15 @@ class Supervisor:
         that came before the first measurement (with setpoints).
     :param lockstep: every tick is answered (a hold's zero goes with each).
     :param hold_repeat_s: the repetition of a hold's zero (steady s).
+    :param limits: the shoulder's soft limits, mirrored from the drive's (which enforces them
+        whatever the controller sends): a law torque that pushes joint 0 beyond one, on the
+        sample the step used, goes out as zero and the status says why. None: no check.
     """
 
     def __init__(self, sampled: Any, reference: ReferenceSource, joint_names: tuple[str, ...],
                  clock: Callable[[], float], steady: Callable[[], float],
                  stale_timeout: float, setpoint_rate: float, lockstep: bool = False,
-                 hold_repeat_s: float = HOLD_REPEAT_S):
+                 hold_repeat_s: float = HOLD_REPEAT_S, limits: JointLimits | None = None):
         self.sampled = sampled
         self.reference = reference
         self.joint_names = tuple(joint_names)
@@ -146,6 +150,7 @@ class Supervisor:
         self.lockstep = lockstep
         self.hold_repeat_s = hold_repeat_s
         self.setpoint_rate = setpoint_rate
+        self.limits = limits
         self.enabled = True
         self.status = 'starting'
         # name -> (position, velocity, receive time s, stamp s, stamp ns)
@@ -237,6 +242,11 @@ class Supervisor:
         except MeasurementError as exc:
             return self.hold(str(exc))
         self.status = out.status or 'running'
+        if self.limits is not None:
+            tau, why = limited_torque(out.tau[0], measured[0][0], measured[1][0], self.limits)
+            if why is not None:
+                out.tau[0] = tau
+                self.status = f'soft limit: zero torque ({why})'
         self.last_tau = out.tau
         self._last_step_time = now
         self._held_at = None
