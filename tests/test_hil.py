@@ -14,6 +14,7 @@ Runs inside scripts/test.sh's private loopback-only network namespace.
 
 import math
 import os
+import signal
 import time
 
 import numpy as np
@@ -167,37 +168,45 @@ def _direct_run():
     return probe.series, probe.status, logs
 
 
-def _hil_run(link):
-    procs = {'rig': start_node('fmtej_sim', 'rig_emulator_node', [
+def _start_hil(link, probe, procs):
+    """Start the rig emulator, the drive (configured and active) and the controller into
+    ``procs``; the drive's lifecycle clients (change, get)."""
+    procs['rig'] = start_node('fmtej_sim', 'rig_emulator_node', [
         '-p', 'preset:=rig', '-p', f'initial_q:=[{Q0[0]},{Q0[1]}]', '-p', f'link_path:={link}',
-        '-p', 'baud:=115200'], prefix=RT_PREFIX)}
+        '-p', 'baud:=115200'], prefix=RT_PREFIX)
+    probe.spin_until(lambda: os.path.exists(link), 20.0, procs, f'the pty link {link}')
+    procs['drive'] = start_node('fmtej_controller', 'drive_node', [
+        '-p', f'port:={link}', '-p', 'baud:=115200', '-p', f'rate_hz:={DRIVE_RATE}',
+        '-p', f'joint_offset_rad:={Q0[0]}', '-p', 'send_on_command:=true',
+        # one write for the cycle's three queries: 2.4 ms instead of 4.2 ms from the
+        # position reading to the published joint_states (docs/drive.md)
+        '-p', 'pipeline_queries:=true',
+        # A loaded CI machine stalls processes for tens of ms: a longer reply timeout
+        # than the 50 ms default keeps that from reading as a dead drive.
+        '-p', 'reply_timeout_s:=0.2',
+        # LCC = LPC: the direct loop's plant has no thermal current limit either (the
+        # rig's would cut the law's chattering torque to 0.2 N m: docs/drive.md).
+        '-p', 'continuous_current_a:=3.5'], prefix=RT_PREFIX)
+    procs['controller'] = _controller()
+    # The loop starts when the drive is activated, and only once the controller spins
+    # (its first /diagnostics): a process stalls for about 0.34 s while it starts up on
+    # this machine (node creation, the first log line, the first publications), and a
+    # stall in the loop's first second holds the start's 0.5 N m (HIL_STALL_S below).
+    probe.spin_until(lambda: 'fmtej_controller' in probe.status, 30.0, procs,
+                     'the controller\'s first diagnostics')
+    change = probe.node.create_client(ChangeState, '/fmtej_drive/change_state')
+    get = probe.node.create_client(GetState, '/fmtej_drive/get_state')
+    for transition, goal in ((Transition.TRANSITION_CONFIGURE, 'inactive'),
+                             (Transition.TRANSITION_ACTIVATE, 'active')):
+        probe.transition(change, get, transition, goal, procs)
+    return change, get
+
+
+def _hil_run(link):
+    procs = {}
     probe = Probe()
     try:
-        probe.spin_until(lambda: os.path.exists(link), 20.0, procs, f'the pty link {link}')
-        procs['drive'] = start_node('fmtej_controller', 'drive_node', [
-            '-p', f'port:={link}', '-p', 'baud:=115200', '-p', f'rate_hz:={DRIVE_RATE}',
-            '-p', f'joint_offset_rad:={Q0[0]}', '-p', 'send_on_command:=true',
-            # one write for the cycle's three queries: 2.4 ms instead of 4.2 ms from the
-            # position reading to the published joint_states (docs/drive.md)
-            '-p', 'pipeline_queries:=true',
-            # A loaded CI machine stalls processes for tens of ms: a longer reply timeout
-            # than the 50 ms default keeps that from reading as a dead drive.
-            '-p', 'reply_timeout_s:=0.2',
-            # LCC = LPC: the direct loop's plant has no thermal current limit either (the
-            # rig's would cut the law's chattering torque to 0.2 N m: docs/drive.md).
-            '-p', 'continuous_current_a:=3.5'], prefix=RT_PREFIX)
-        procs['controller'] = _controller()
-        # The loop starts when the drive is activated, and only once the controller spins
-        # (its first /diagnostics): a process stalls for about 0.34 s while it starts up on
-        # this machine (node creation, the first log line, the first publications), and a
-        # stall in the loop's first second holds the start's 0.5 N m (HIL_STALL_S below).
-        probe.spin_until(lambda: 'fmtej_controller' in probe.status, 30.0, procs,
-                         'the controller\'s first diagnostics')
-        change = probe.node.create_client(ChangeState, '/fmtej_drive/change_state')
-        get = probe.node.create_client(GetState, '/fmtej_drive/get_state')
-        for transition, goal in ((Transition.TRANSITION_CONFIGURE, 'inactive'),
-                                 (Transition.TRANSITION_ACTIVATE, 'active')):
-            probe.transition(change, get, transition, goal, procs)
+        change, get = _start_hil(link, probe, procs)
         _run_until_duration(probe, procs)
         probe.transition(change, get, Transition.TRANSITION_DEACTIVATE, 'inactive', procs)
         state = 'inactive'
@@ -369,3 +378,80 @@ def test_lockstep_loop_through_the_serial_line():
     print(f'reported - commanded torque: median {np.median(err) * 1e3:.3f} mN m, 99th '
           f'percentile {np.percentile(err, 99) * 1e3:.3f} mN m')
     assert np.median(err) < 2e-3, np.median(err)
+
+
+def _emulated_drive(probe):
+    """(enabled, U value) of the emulated MCDC from the rig emulator's newest /diagnostics."""
+    status = probe.status['fmtej_rig_emulator'][-1]
+    return status.message.endswith(' enabled'), int(_values(status)['u_value'])
+
+
+def test_what_happens_when_a_process_dies(tmp_path):
+    """docs/rig.md's answer, process by process, on the HIL graph. The controller killed
+    (SIGKILL): command_timeout_s (0.1 s) after its last command the drive sends zero output and
+    says so, the drive still enabled. The drive node stopped (SIGTERM, as a launch's Ctrl-C):
+    it disables the MCDC on its way out. The drive node killed (SIGKILL): nothing reaches the
+    MCDC, which keeps its last output: only the motor supply's switch covers that case."""
+    procs = {}
+    probe = Probe()
+    try:
+        _start_hil(str(tmp_path / 'mcdc'), probe, procs)
+        probe.spin_until(lambda: len(probe.series['ref']) > 1.0 * DRIVE_RATE, 60.0, procs,
+                         '1 s of the loop')
+        # The loop is pushing: the drive measures a torque (case 2's first second).
+        before = [abs(e) for _, e in probe.series['effort'][-20:]]
+        assert max(before) > 0.02, before
+        controller = procs.pop('controller')
+        controller.send_signal(signal.SIGKILL)
+        killed = time.monotonic()
+        controller.wait(timeout=10.0)
+
+        def drive_says_zero():
+            drive = probe.status.get('fmtej_drive', [])
+            return bool(drive) and 'no effort command' in drive[-1].message
+        probe.spin_until(drive_says_zero, 10.0, procs, 'the drive\'s timeout message')
+        # The torque the drive measures (current x kM x N x eta) is zero from
+        # command_timeout_s after the kill (one 100 Hz cycle and the emulator's 1 kHz steps
+        # of margin).
+        late = [abs(e) for t, e in probe.series['effort'] if t > killed + 0.1 + 0.05]
+        assert late and max(late) < 5e-3, max(late or [math.nan])
+        # Still enabled: zero torque is the back-EMF's voltage on a moving arm, not U = 0.
+        assert _emulated_drive(probe)[0]
+        # A drive node that is told to stop disables the MCDC; SIGTERM reaches rclpy's
+        # handler, and destroy_node disables.
+        drive = procs.pop('drive')
+        drive.send_signal(signal.SIGTERM)
+        drive.wait(timeout=20.0)
+        count = len(probe.status['fmtej_rig_emulator'])
+        probe.spin_until(lambda: len(probe.status['fmtej_rig_emulator']) > count + 1, 10.0,
+                         procs, 'the emulator\'s next diagnostics')
+        assert not _emulated_drive(probe)[0]
+        # A killed drive node leaves the MCDC as it was: enabled at its last output.
+        procs['drive'] = start_node('fmtej_controller', 'drive_node', [
+            '-p', f'port:={tmp_path / "mcdc"}', '-p', 'send_on_command:=true',
+            '-p', 'command_timeout_s:=10.0'])
+        change = probe.node.create_client(ChangeState, '/fmtej_drive/change_state')
+        get = probe.node.create_client(GetState, '/fmtej_drive/get_state')
+        for transition, goal in ((Transition.TRANSITION_CONFIGURE, 'inactive'),
+                                 (Transition.TRANSITION_ACTIVATE, 'active')):
+            probe.transition(change, get, transition, goal, procs)
+        push = probe.node.create_publisher(Float64MultiArray, 'effort_controller/commands',
+                                           QoSProfile(depth=10,
+                                                      reliability=ReliabilityPolicy.RELIABLE))
+        probe.spin_until(lambda: push.get_subscription_count() > 0, 10.0, procs,
+                         'the drive\'s command subscription')
+        push.publish(Float64MultiArray(data=[0.05]))
+        probe.spin_until(lambda: _emulated_drive(probe)[1] != 0, 10.0, procs,
+                         'the 0.05 N m command at the MCDC')
+        drive = procs.pop('drive')
+        drive.send_signal(signal.SIGKILL)
+        drive.wait(timeout=10.0)
+        count = len(probe.status['fmtej_rig_emulator'])
+        probe.spin_until(lambda: len(probe.status['fmtej_rig_emulator']) > count + 1, 10.0,
+                         procs, 'the emulator\'s next diagnostics')
+        assert _emulated_drive(probe)[0], 'the MCDC was disabled: update docs/rig.md'
+        assert _emulated_drive(probe)[1] != 0
+    finally:
+        probe.close()
+        for proc in procs.values():
+            stop_process(proc)

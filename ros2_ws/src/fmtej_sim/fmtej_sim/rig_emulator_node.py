@@ -158,7 +158,7 @@ class RigEmulatorNode(Node):
         self._diag_pub.publish(diagnostics_message(
             self, 'fmtej_rig_emulator', 'emulated drive ' +
             ('enabled' if self._drive.enabled else 'disabled'),
-            {'requests': self._emulator.requests,
+            {'requests': self._emulator.requests, 'u_value': self._drive.u_value,
              'max_lateness_ms': 1e3 * self._emulator.max_lateness,
              'steps': self._pace.steps,
              **self._pace.diagnostics(),
