@@ -34,6 +34,7 @@ setup(
             'fmtej-graph = fmtej_sim.graph:main',
             'recorder_node = fmtej_sim.recorder_node:main',
             'fmtej-analyze = fmtej_sim.analyze:main',
+            'fmtej-bag-recover = fmtej_sim.bag_recover:main',
             'fmtej-bench-graph = fmtej_sim.bench_graph:main',
             'fmtej-bench-drive = fmtej_sim.bench_drive:main',
             'fmtej-study-drive = fmtej_sim.drive_study:main',

@@ -17,14 +17,22 @@ its readers have acknowledged), then closes the bag and logs how many messages i
 metadata.yaml it writes ``fmtej_integrity.json`` (per topic the count and CRC-32 sum of the
 messages, :mod:`fmtej_sim.bag_integrity`), with which ``fmtej-analyze`` refuses a damaged bag.
 
+A full disk: the node checks the free space of the bag's file system every ``min_free_mb`` / 4
+MB written (and at the start). Below ``min_free_mb`` it stops recording, closes the bag (there
+is room left for the index and metadata.yaml, so the bag stays readable), says so and exits
+with status 3. A write that fails all the same (another process filled the disk faster) stops
+it too; if the close then fails, the error names ``fmtej-bag-recover``
+(:mod:`fmtej_sim.bag_recover`), which reads what a killed recorder left.
+
 Parameters: ``bag_path`` (output folder, must not exist; ``{time}`` in it is the start time,
 ``YYYY_MM_DD-HH_MM_SS``, so each run gets a new folder: :mod:`fmtej_sim.bag_paths`; default
 ``fmtej_bag_{time}`` in the working folder), ``topics`` (names from
 :data:`TOPIC_TYPES`), ``storage`` (``mcap`` or ``sqlite3``), ``queue_depth`` (per-topic
-subscription queue, messages).
+subscription queue, messages), ``min_free_mb``.
 """
 
 import functools
+import os
 import signal
 import sys
 import threading
@@ -73,6 +81,7 @@ STORAGES = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
 BAG_VERSION = 9          # rosbag2 metadata version of Jazzy
 STOP_POLL_S = 0.1        # longest wait before a stop request is noticed (s)
 DRAIN_TIMEOUT_S = 1.0    # longest time spent taking delivered messages after a stop (s)
+DISK_FULL_STATUS = 3     # exit status after stopping on a full disk
 
 
 class RecorderConfigError(ValueError):
@@ -143,6 +152,10 @@ class RecorderNode(Node):
             description='subscription queue per topic (messages): what a burst may reach '
             'before the recorder takes it', **ro,
             integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)]))
+        self.declare_parameter('min_free_mb', 200, ParameterDescriptor(
+            description='stop recording (the bag closed and readable, exit status 3) when the '
+            "bag's file system has less free space than this (MB)", **ro,
+            integer_range=[IntegerRange(from_value=1, to_value=1000000, step=1)]))
         gp = self.get_parameter
         path = new_bag_path(gp('bag_path').value)
         if not path:
@@ -173,6 +186,12 @@ class RecorderNode(Node):
                                       '(check that its parent folder exists and is '
                                       'writable)') from None
         self._path = path
+        self._min_free = int(gp('min_free_mb').value) * 1_000_000
+        self._check_every = self._min_free // 4     # bytes written between two checks
+        self._unchecked = 0
+        self.failed = ''        # why recording stopped on its own (a full disk), '' while fine
+        self._write_failed = False
+        self._check_disk()
         self._connections = {}                           # topic -> rosbags Connection
         self._types = {topic: ros_type_name(msg_class) for topic, (msg_class, _) in kinds.items()}
         self._digests = {topic: Digest() for topic in self._types}   # count, CRC per topic
@@ -206,10 +225,30 @@ class RecorderNode(Node):
             self._connections[topic] = conn
         return conn
 
+    def _check_disk(self):
+        """Stop recording when the bag's file system is below ``min_free_mb``."""
+        self._unchecked = 0
+        st = os.statvfs(self._path)
+        free = st.f_bavail * st.f_frsize
+        if free < self._min_free and not self.failed:
+            self.failed = (f'the disk is almost full ({free / 1e6:.1f} MB free, min_free_mb '
+                           f'{self._min_free // 1_000_000}): recording stopped')
+
     def _on_message(self, topic, data):
-        self._writer.write(self._connection(topic), self.get_clock().now().nanoseconds, data)
+        if self.failed:
+            return
+        try:
+            self._writer.write(self._connection(topic), self.get_clock().now().nanoseconds,
+                               data)
+        except OSError as exc:
+            self.failed = f'writing the bag failed ({exc.strerror or exc}): recording stopped'
+            self._write_failed = True
+            return
         self._digests[topic].add(data)
         self._written += 1
+        self._unchecked += len(data)
+        if self._unchecked >= self._check_every:
+            self._check_disk()
 
     def drain(self, executor, timeout_s=DRAIN_TIMEOUT_S):
         """Take the messages DDS has already delivered to this node, then return.
@@ -236,9 +275,24 @@ class RecorderNode(Node):
                 except (RuntimeError, WriterError) as exc:   # the graph may be gone by now
                     self.get_logger().warn(f'{topic}: not listed in the bag ({exc})')
         writer, self._writer = self._writer, None
-        writer.close()
-        # What the bag holds, so that fmtej-analyze can tell a damaged bag (bag_integrity).
-        write_integrity(self._path, self._digests)
+        recover = (f'{self._path} has no metadata; free some space, then run '
+                   f'`fmtej-bag-recover {self._path}` for the messages written before')
+        if self._write_failed:
+            # A write cut short left part of a chunk in the file: an index written after it
+            # would point into it. Leave the file as it is, for fmtej-bag-recover.
+            try:
+                writer.abort()
+            except OSError:
+                pass
+            raise RecorderConfigError(f'{self.failed}: {recover}')
+        try:
+            writer.close()
+            # What the bag holds, so that fmtej-analyze can tell a damaged bag (bag_integrity).
+            write_integrity(self._path, self._digests)
+        except OSError as exc:
+            self.failed = self.failed or 'closing the bag failed'
+            raise RecorderConfigError(f'{self.failed}, and the close failed '
+                                      f'({exc.strerror or exc}): {recover}') from None
         counts = {t: d.count for t, d in self._digests.items()}
         silent = [t for t, n in counts.items() if n == 0]
         self.get_logger().info(
@@ -264,9 +318,10 @@ def main(args=None):
         executor.add_node(node)
         # spin_once with a timeout, not spin(): Python runs the signal handler only between
         # callbacks, and spin() would never return without a context shutdown.
-        while not stop.is_set():
+        while not stop.is_set() and not node.failed:
             executor.spin_once(timeout_sec=STOP_POLL_S)
-        node.drain(executor)
+        if not node.failed:
+            node.drain(executor)
     except RecorderConfigError as exc:
         print(f'recorder_node: {exc}', file=sys.stderr, flush=True)
         status = 2
@@ -274,7 +329,15 @@ def main(args=None):
         pass
     finally:
         if node is not None:
-            node.close()
+            try:
+                node.close()
+            except RecorderConfigError as exc:
+                print(f'recorder_node: {exc}', file=sys.stderr, flush=True)
+                status = DISK_FULL_STATUS
+            if node.failed and status != DISK_FULL_STATUS:
+                print(f'recorder_node: {node.failed}; {node.written} messages are in the '
+                      f'closed bag {node._path}', file=sys.stderr, flush=True)
+                status = DISK_FULL_STATUS
             node.destroy_node()
         executor.shutdown()
         rclpy.try_shutdown()
