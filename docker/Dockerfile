@@ -21,6 +21,8 @@ ENV DEBIAN_FRONTEND=noninteractive \
     PIP_BREAK_SYSTEM_PACKAGES=1
 WORKDIR /fmtej_ws
 
+# Only src: ros2_ws/wheel_env (a minimal tf2_msgs for the wheel environment) would shadow the
+# full tf2_msgs of the ROS install (ros2_ws/wheel_env/README.md).
 COPY ros2_ws/src ./src
 
 # Every dependency declared in the package.xml files (exec, build and test). The ros:jazzy

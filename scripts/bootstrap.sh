@@ -8,12 +8,16 @@
 #    never guessed.
 # 2. Creates .venv at the repository root if it is missing (or was made by another interpreter
 #    or at another path: a venv cannot be moved).
-# 3. Installs requirements.txt into it when the file changed (stamp:
-#    .venv/.fmtej-stamp-requirements).
+# 3. Installs requirements.txt into it when the file changed, then rewrites the message
+#    wheels' exported CMake files with scripts/fix_wheel_cmake.py (stamp:
+#    .venv/.fmtej-stamp-requirements, a hash of both files).
 # 4. Runs `colcon build` in ros2_ws when the package sources changed (stamp:
 #    ros2_ws/install/.fmtej-stamp-build, a hash of every tracked or untracked-but-not-ignored
-#    file under ros2_ws/src, __pycache__ excluded). The build starts from empty build/ and install/
-#    folders, so a module deleted from the sources cannot linger in the installed workspace.
+#    file under ros2_ws/src and ros2_ws/wheel_env, __pycache__ excluded): first the vendored
+#    ros2_ws/wheel_env/tf2_msgs (no wheel exists; see ros2_ws/wheel_env/README.md), then
+#    ros2_ws/src, into the one install base ros2_ws/install. The build starts from empty build/
+#    and install/ folders, so a module deleted from the sources cannot linger in the installed
+#    workspace.
 #
 # Prints one line per step it actually runs and nothing when everything is current; on a
 # failure it prints the step's log. Safe to source as well as to run: the work happens in a
@@ -80,10 +84,14 @@ install the venv module for Python 3.11 (on Debian/Ubuntu: apt-get install pytho
 
   # --- 3. the requirements -------------------------------------------------------------------
   req=$root/requirements.txt
+  fix=$root/scripts/fix_wheel_cmake.py
   [ -f "$req" ] || die "missing $req"
-  req_hash=$("$vpy" - "$req" <<'PY'
+  req_hash=$("$vpy" - "$req" "$fix" <<'PY'
 import hashlib, sys
-print(hashlib.sha256(open(sys.argv[1], 'rb').read()).hexdigest())
+h = hashlib.sha256()
+for path in sys.argv[1:]:
+    h.update(hashlib.sha256(open(path, 'rb').read()).digest())
+print(h.hexdigest())
 PY
 )
   req_stamp=$venv/.fmtej-stamp-requirements
@@ -93,6 +101,9 @@ PY
     run_logged "$venv/pip-install.log" \
       "$vpy" -m pip install --disable-pip-version-check --no-input -r "$req"
     run_logged "$venv/pip-check.log" "$vpy" -c 'import rclpy, numpy, skfuzzy, cv2, colcon_core'
+    # The message wheels' CMake exports name their build machine's include dirs (the script's
+    # docstring says why); pip just put the originals back.
+    run_logged "$venv/fix-wheel-cmake.log" "$vpy" "$fix"
     printf '%s\n' "$req_hash" >"$req_stamp"
   fi
 
@@ -101,14 +112,14 @@ PY
   src_hash=$(cd "$root" && "$vpy" - "$req_hash" "$venv_id" <<'PY'
 import hashlib, os, subprocess, sys
 
-top = os.path.join('ros2_ws', 'src')
+tops = [os.path.join('ros2_ws', 'src'), os.path.join('ros2_ws', 'wheel_env')]
 try:
     out = subprocess.run(
-        ['git', 'ls-files', '-z', '--cached', '--others', '--exclude-standard', '--', top],
+        ['git', 'ls-files', '-z', '--cached', '--others', '--exclude-standard', '--', *tops],
         check=True, capture_output=True).stdout
     files = sorted({f for f in out.decode().split('\0') if f})
 except (OSError, subprocess.CalledProcessError):  # not a git checkout: every present file
-    files = sorted(os.path.join(d, f) for d, _, fs in os.walk(top) for f in fs)
+    files = sorted(os.path.join(d, f) for top in tops for d, _, fs in os.walk(top) for f in fs)
 h = hashlib.sha256('\n'.join(sys.argv[1:]).encode())
 for f in files:
     parts = f.split('/')
@@ -132,11 +143,20 @@ PY
     mkdir -p "$ws/log"
     (
       cd "$ws"
-      export VIRTUAL_ENV=$venv PATH=$venv/bin:$PATH AMENT_PREFIX_PATH=$venv
+      # AMENT_PREFIX_PATH: rosidl finds its generators and typesupports in the wheels' ament
+      # index; CMAKE_PREFIX_PATH: find_package() of the wheels' CMake configs.
+      export VIRTUAL_ENV=$venv PATH=$venv/bin:$PATH AMENT_PREFIX_PATH=$venv \
+        CMAKE_PREFIX_PATH=$venv
       unset PYTHONPATH COLCON_PREFIX_PATH PYTHONHOME
-      run_logged "$ws/log/bootstrap-build.log" \
-        colcon build --base-paths src --build-base build --install-base install \
-          --event-handlers console_direct+ desktop_notification- status-
+      build() {
+        colcon build "$@" --build-base build --install-base install \
+          --event-handlers console_direct+ desktop_notification- status- \
+          --cmake-args -DBUILD_TESTING=OFF
+      }
+      # The vendored tf2_msgs first: an explicit base path is searched although its parent
+      # holds COLCON_IGNORE (which keeps a plain `colcon build` in ros2_ws from finding it).
+      run_logged "$ws/log/bootstrap-build-tf2_msgs.log" build --base-paths wheel_env/tf2_msgs
+      run_logged "$ws/log/bootstrap-build.log" build --base-paths src
     )
     printf '%s\n' "$src_hash" >"$build_stamp"
   fi

@@ -5,7 +5,9 @@
 #
 # - activates .venv (the pinned ROS 2 Jazzy wheels, numpy, scikit-fuzzy, pytest, colcon, ...);
 # - exports AMENT_PREFIX_PATH=$VIRTUAL_ENV, where the wheels keep their ament index, and then
-#   sources ros2_ws/install/setup.bash, which prepends the fmtej packages to it and to PYTHONPATH;
+#   sources ros2_ws/install/setup.bash, which prepends the fmtej packages (and the wheel
+#   environment's own tf2_msgs, ros2_ws/wheel_env) to it and to PYTHONPATH: setup.bash only
+#   prepends, so the venv stays on AMENT_PREFIX_PATH behind them;
 # - keeps ROS discovery on this machine: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, and
 #   ROS_LOCALHOST_ONLY / ROS_STATIC_PEERS unset (scripts/isolate.sh adds a private network
 #   namespace where it can);

@@ -3,6 +3,8 @@ checks of its read-only choices, the law's configuration built from its paramete
 refusal of a live change, and the layout of fmtej/state."""
 
 import math
+from pathlib import Path
+import re
 
 import pytest
 
@@ -54,3 +56,17 @@ def test_a_state_row_follows_the_state_names():
     hold = state_row(0.0, math.nan, math.nan, 3.6, False, -1, None)
     assert hold[4] == 0.0 and all(math.isnan(v) for v in hold[len(STATE_NAMES)
                                                              - len(INTERNAL_NAMES):])
+
+
+def test_controller_state_msg_has_the_fields_of_fmtej_state_in_order():
+    """fmtej_interfaces/msg/ControllerState.msg: a header, then one float64 per STATE_NAMES
+    entry in its order, lower-cased where the name is no valid ROS field name (D1 -> d1)."""
+    msg = (Path(__file__).resolve().parents[1] / 'ros2_ws' / 'src' / 'fmtej_interfaces' / 'msg'
+           / 'ControllerState.msg').read_text()
+    fields = [line.split('#', 1)[0].split() for line in msg.splitlines()]
+    fields = [f for f in fields if f]
+    assert fields[0] == ['std_msgs/Header', 'header']
+    assert all(f[0] == 'float64' and len(f) == 2 for f in fields[1:]), fields
+    names = [f[1] for f in fields[1:]]
+    assert all(re.fullmatch(r'[a-z](?!.*__)[a-z0-9_]*(?<!_)', n) for n in names), names
+    assert names == [n.lower() for n in STATE_NAMES]

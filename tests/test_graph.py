@@ -96,3 +96,72 @@ def test_two_graph_runs_with_one_seed_give_the_same_metrics(tmp_path_factory,
     again = graph_run(tmp_path_factory, case, 'again')[1]
     for key in COMPARED:
         assert again['metrics'][key] == record['metrics'][key], key
+
+
+def test_the_graph_with_tf_records_the_whole_arms_tf_and_the_named_state(tmp_path):
+    """fmtej-graph --tf: joint_state_merger and the wheel environment's robot_state_publisher
+    beside the lockstep graph. Every link of the URDF is reachable from base_link through the
+    bag's /tf and /tf_static, the tip placed by TF is the forward kinematics of the joint
+    state it came from, and fmtej/controller_state carries fmtej/state's rows by name."""
+    import math
+    from pathlib import Path
+
+    import numpy as np
+    from rosbags.highlevel import AnyReader
+
+    from fmtej_controller import urdf_tf
+    from fmtej_controller.arm import forward_kinematics
+    from fmtej_controller.controller_settings import STATE_NAMES
+    from fmtej_controller.rig import urdf_path
+    from fmtej_sim.presets import build_plant, preset_dict
+
+    bag = run_graph(scenario_for('case2', 'rig', 4.0), 'fmtej_rig', tmp_path,
+                    log=lambda _: None, tf=True)
+    joints = urdf_tf.urdf_joints(urdf_path().read_text())
+    edges, tips, states, named = set(), [], {}, {}
+    positions = {}                      # stamp -> {joint: position} of robot/joint_states
+    with AnyReader([Path(bag)]) as reader:
+        for conn, _, raw in reader.messages():
+            msg = reader.deserialize(raw, conn.msgtype)
+            if conn.topic in ('/tf', '/tf_static'):
+                for t in msg.transforms:
+                    edges.add((t.header.frame_id, t.child_frame_id))
+                    if t.child_frame_id == 'link2':
+                        stamp = t.header.stamp.sec * 10**9 + t.header.stamp.nanosec
+                        tr = t.transform.translation
+                        tips.append((stamp, (tr.x, tr.y)))
+            elif conn.topic == '/robot/joint_states':
+                stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+                positions[stamp] = dict(zip(msg.name, msg.position))
+            elif conn.topic == '/fmtej/state':
+                states[(msg.header.stamp.sec, msg.header.stamp.nanosec)] = list(msg.position)
+            elif conn.topic == '/fmtej/controller_state':
+                named[(msg.header.stamp.sec, msg.header.stamp.nanosec)] = [
+                    getattr(msg, n.lower()) for n in STATE_NAMES]
+    # Complete: every link below base_link, each by a transform in the bag.
+    links = {j.child for j in joints}
+    reached, frontier = {'base_link'}, ['base_link']
+    while frontier:
+        parent = frontier.pop()
+        for a, b in edges:
+            if a == parent and b not in reached:
+                reached.add(b)
+                frontier.append(b)
+    assert links <= reached, f'no transform to {sorted(links - reached)}'
+    assert 'fmtej_base' in reached          # the vision node's frame
+    # The elbow's place (link2's origin in link1) is the URDF's; the tip from the chain is
+    # the core's forward kinematics of the merged joint state.
+    assert len(tips) > 50 and len(positions) > 50
+    arm = build_plant(preset_dict('rig')).arm
+    for stamp, q in list(positions.items())[::10]:
+        tip = urdf_tf.chain_position(joints, q, 'base_link', 'tip_link')
+        np.testing.assert_allclose(tip[:2], forward_kinematics(arm, [q['shoulder'],
+                                                                     q['elbow']]), atol=1e-9)
+    # The named state: the same rows as fmtej/state, for the same stamps.
+    common = sorted(set(states) & set(named))
+    assert len(common) > 0.9 * len(states) > 100
+    for key in common:
+        a, b = np.array(states[key]), np.array(named[key])
+        assert np.array_equal(np.isnan(a), np.isnan(b)) and np.allclose(
+            a[~np.isnan(a)], b[~np.isnan(b)], rtol=0, atol=0), key
+    assert not any(math.isnan(v) for v in named[common[-1]][:3])

@@ -110,6 +110,8 @@ def test_launch_file_starts_installed_nodes_with_installed_yaml(path):
     nodes = launch_nodes(path)
     assert nodes, f'{path.name} starts no node'
     for package, executable in nodes:
+        if not (SRC / package).is_dir():
+            continue   # a ROS package (robot_state_publisher): declared, test_packaging.py
         assert (INSTALL / package / 'lib' / package / executable).is_file(), (package, executable)
     text = path.read_text()
     for const in ast.walk(ast.parse(text)):

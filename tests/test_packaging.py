@@ -25,24 +25,26 @@ PACKAGES = sorted(p.parent.name for p in SRC.glob('*/package.xml'))
 ROSDEP_KEYS = {'numpy': 'python3-numpy', 'yaml': 'python3-yaml', 'cv2': 'python3-opencv',
                'serial': 'python3-serial', 'matplotlib': 'python3-matplotlib',
                'scipy': 'python3-scipy', 'networkx': 'python3-networkx',
-               'rosbags': 'python3-rosbags-pip'}
+               'rosbags': 'python3-rosbags-pip', 'pytest': 'python3-pytest'}
 # No rosdep key: pip in docker/Dockerfile (module -> PyPI name).
 PIP_ONLY = {'skfuzzy': 'scikit-fuzzy'}
 # ROS packages (rosdep key = package name) the code may import.
 ROS_PACKAGES = {'rclpy', 'std_msgs', 'sensor_msgs', 'geometry_msgs', 'diagnostic_msgs',
                 'std_srvs', 'lifecycle_msgs', 'rcl_interfaces', 'rosgraph_msgs',
-                'builtin_interfaces', 'ament_index_python', 'launch', 'launch_ros',
-                *PACKAGES}
+                'builtin_interfaces', 'ament_index_python', 'launch', 'launch_ros', 'tf2_msgs',
+                'ament_copyright', 'ament_flake8', 'ament_pep257', *PACKAGES}
 # Declared but not imported, and why.
 INDIRECT = {'python3-scipy': 'scikit-fuzzy imports it', 'python3-networkx':
-            'scikit-fuzzy imports it', 'lifecycle_msgs': 'rclpy.lifecycle (the drive node)'}
+            'scikit-fuzzy imports it', 'lifecycle_msgs': 'rclpy.lifecycle (the drive node)',
+            'rosidl_default_runtime': 'the code an interface package generates'}
 
 
-def imports(pkg):
-    """Top-level modules imported by the package's Python files (modules, launch files)."""
+def imports(pkg, tests=False):
+    """Top-level modules imported by the package's Python files (modules, launch files), or
+    with ``tests`` by the files of its test/ folder (what `colcon test` runs: the linters)."""
     found = {}
     for path in sorted((SRC / pkg).rglob('*.py')):
-        if path.name == 'setup.py':
+        if path.name == 'setup.py' or (path.relative_to(SRC / pkg).parts[0] == 'test') != tests:
             continue
         for node in ast.walk(ast.parse(path.read_text())):
             names = ([a.name for a in node.names] if isinstance(node, ast.Import) else
@@ -72,6 +74,22 @@ def test_every_import_is_declared_for_rosdep(pkg):
         if key not in deps:
             missing.append(f'{key} ({where})')
     assert not missing, f'{pkg}/package.xml lacks <exec_depend> for: {missing}'
+
+
+@pytest.mark.parametrize('pkg', PACKAGES)
+def test_every_test_import_is_declared_as_a_test_dependency(pkg):
+    """rosdep installs <test_depend> too: what the package's test/ files import (pytest, the
+    ament linters) is declared there, so `colcon test` runs on the rig after rosdep."""
+    deps = declared(pkg, 'test_depend', 'exec_depend', 'depend')
+    missing = []
+    for module, where in imports(pkg, tests=True).items():
+        if module == pkg:
+            continue
+        key = ROSDEP_KEYS.get(module, module if module in ROS_PACKAGES else None)
+        assert key is not None, f'{where} imports {module}: add its rosdep key to this test'
+        if key not in deps:
+            missing.append(f'{key} ({where})')
+    assert not missing, f'{pkg}/package.xml lacks <test_depend> for: {missing}'
 
 
 @pytest.mark.parametrize('pkg', PACKAGES)

@@ -130,3 +130,26 @@ def test_a_urdf_that_is_not_the_planar_arm_is_refused_naming_what(change, word):
     assert change[0] in text
     with pytest.raises(UrdfError, match=word):
         arm_fields_from_urdf(text.replace(change[0], change[1], 1))
+
+
+def test_the_tf_of_urdf_tf_is_the_urdfs_chain_for_every_link():
+    """fmtej_controller.urdf_tf (the wheel environment's robot_state_publisher) composes the
+    same transforms as the URDF's chain, read independently here with matrices."""
+    from fmtej_controller import urdf_tf
+    urdf, joints = Urdf(URDF), urdf_tf.urdf_joints(URDF.read_text())
+    rng = np.random.default_rng(5)
+    links = [k for k in urdf.links if k != 'base_link']
+    for q in rng.uniform(-math.pi, math.pi, size=(20, 2)):
+        angles = {'shoulder': q[0], 'elbow': q[1]}
+        for link in links:
+            np.testing.assert_allclose(urdf_tf.chain_position(joints, angles, 'base_link', link),
+                                       urdf.position(link, angles), atol=1e-12)
+    # rpy about fixed axes x, y, z, as URDF's (the arm's own origins are all rpy 0).
+    for rpy in rng.uniform(-math.pi, math.pi, size=(20, 3)):
+        v = rng.normal(size=3)
+        np.testing.assert_allclose(urdf_tf.rotate(urdf_tf.quaternion_from_rpy(*rpy), v),
+                                   transform((0, 0, 0), rpy)[:3, :3] @ v, atol=1e-12)
+    # Fixed joints are static, moving ones need a position.
+    assert {t.child for t in urdf_tf.static_transforms(joints)} >= {'tip_link', 'base_marker'}
+    moving = urdf_tf.moving_transforms(joints, {'shoulder': 0.3})
+    assert [t.child for t in moving] == ['link1']

@@ -30,10 +30,19 @@ from launched import launched_packages
 REPO = Path(__file__).resolve().parents[1]
 SRC = REPO / 'ros2_ws' / 'src'
 INSTALL = REPO / 'ros2_ws' / 'install'
-EXPECTED_PACKAGES = ('fmtej_bringup', 'fmtej_controller', 'fmtej_sim', 'fmtej_vision')
+EXPECTED_PACKAGES = ('fmtej_bringup', 'fmtej_controller', 'fmtej_interfaces', 'fmtej_sim',
+                     'fmtej_vision')
 PACKAGES = sorted(p.parent.name for p in SRC.glob('*/package.xml'))
+PYTHON_PACKAGES = [pkg for pkg in PACKAGES if (SRC / pkg / 'setup.py').is_file()]
+"""The ament_python packages; the others are ament_cmake interface packages (messages)."""
+INTERFACE_PACKAGES = [pkg for pkg in PACKAGES if pkg not in PYTHON_PACKAGES]
 CODE_PACKAGES = [pkg for pkg in PACKAGES if (SRC / pkg / pkg / '__init__.py').is_file()]
 """Packages with a Python package (and nodes); fmtej_bringup holds launch files only."""
+LINT_TESTS = ('test_copyright.py', 'test_flake8.py', 'test_pep257.py')
+"""The lint tests `ros2 pkg create --build-type ament_python` puts in a package's test/."""
+LINT_CLEAN = ('fmtej_vision',)
+"""Packages whose `colcon test` (the lint tests) passes, held so by a test below. Add a package
+here once ament_flake8 and ament_pep257 find nothing in it (issue #15 item 7)."""
 
 
 @functools.cache
@@ -73,7 +82,8 @@ def depends(root, tag):
     return [e.text.strip() for e in root.findall(tag)]
 
 
-SCRIPTS = [(pkg, name, target) for pkg in PACKAGES for name, target in console_scripts(pkg)]
+SCRIPTS = [(pkg, name, target) for pkg in PYTHON_PACKAGES
+           for name, target in console_scripts(pkg)]
 CONFIGS = [(pkg, p.name) for pkg in PACKAGES
            for p in sorted((SRC / pkg / 'config').glob('*.yaml'))]
 LAUNCHES = [(pkg, p.name) for pkg in PACKAGES
@@ -90,7 +100,7 @@ def test_the_license_the_packages_declare_is_in_the_repository():
     assert {package_xml(pkg).findtext('license') for pkg in PACKAGES} == {'Apache-2.0'}
 
 
-@pytest.mark.parametrize('pkg', PACKAGES)
+@pytest.mark.parametrize('pkg', PYTHON_PACKAGES)
 def test_package_xml_is_format_3_and_matches_setup_py(pkg):
     root = package_xml(pkg)
     assert root.tag == 'package'
@@ -120,6 +130,69 @@ def test_package_xml_is_format_3_and_matches_setup_py(pkg):
         assert {'launch', 'launch_ros'} <= exec_deps and not setup_kwargs(pkg)['packages']
 
 
+@pytest.mark.parametrize('pkg', INTERFACE_PACKAGES)
+def test_interface_package_xml(pkg):
+    root = package_xml(pkg)
+    assert root.get('format') == '3' and root.findtext('name') == pkg
+    assert root.findtext('license') == 'Apache-2.0'
+    maintainer = root.find('maintainer')
+    assert maintainer.text.strip() == 'fmtej maintainers'
+    assert maintainer.get('email') == 'replace-with-your-lab@fmtej.invalid'
+    assert root.findtext('export/build_type') == 'ament_cmake'
+    assert root.findtext('member_of_group') == 'rosidl_interface_packages'
+    assert {'ament_cmake', 'rosidl_default_generators'} <= set(depends(root, 'buildtool_depend'))
+    assert 'rosidl_default_runtime' in depends(root, 'exec_depend')
+    assert (SRC / pkg / 'CMakeLists.txt').is_file()
+
+
+@pytest.mark.parametrize('pkg', INTERFACE_PACKAGES)
+def test_interface_package_installed_its_messages(pkg):
+    for msg in sorted((SRC / pkg / 'msg').glob('*.msg')):
+        module = importlib.import_module(f'{pkg}.msg')
+        assert Path(module.__file__).resolve().is_relative_to(INSTALL / pkg)
+        assert hasattr(module, msg.stem), f'{pkg}.msg has no {msg.stem}'
+
+
+@pytest.mark.parametrize('pkg', CODE_PACKAGES)
+def test_code_package_has_the_ament_python_lint_tests(pkg):
+    """As `ros2 pkg create --build-type ament_python` makes them: test/ with the lint tests,
+    their <test_depend>s, and setup.py's tests_require (test/ itself is not installed)."""
+    assert sorted(p.name for p in (SRC / pkg / 'test').glob('test_*.py')) >= list(LINT_TESTS)
+    assert {'ament_copyright', 'ament_flake8', 'ament_pep257', 'python3-pytest'} <= set(
+        depends(package_xml(pkg), 'test_depend'))
+    kwargs = setup_kwargs(pkg)
+    assert kwargs['tests_require'] == ['pytest']
+    assert not [p for p in kwargs['packages'] if p.split('.')[0] == 'test']
+
+
+def test_colcon_test_passes_for_the_lint_clean_packages(tmp_path):
+    """`colcon test` runs the packages' test/ (ament_flake8, ament_pep257; ament_copyright
+    skips where it is not installed) as on the rig; a finding fails this test and is listed."""
+    ws = REPO / 'ros2_ws'
+    results = tmp_path / 'test_results'
+    cmd = ['colcon', '--log-base', str(tmp_path / 'log'), 'test', '--base-paths', 'src',
+           '--build-base', 'build', '--install-base', 'install',
+           '--test-result-base', str(results), '--packages-select', *LINT_CLEAN,
+           '--return-code-on-test-failure', '--event-handlers', 'console_direct+',
+           'desktop_notification-', 'status-']
+    run = subprocess.run(cmd, cwd=ws, capture_output=True, text=True, timeout=300)
+    output = run.stdout + run.stderr
+    # The findings as ament_flake8 / ament_pep257 print them: ./path.py:line...
+    findings = sorted(set(re.findall(r'\./[\w./-]+\.py:\d+[^\n]*', output)))
+    assert run.returncode == 0, (
+        f'colcon test failed ({run.returncode}) for {LINT_CLEAN}; {len(findings)} findings:\n'
+        + '\n'.join(findings) + '\n--- output (last 60 lines) ---\n'
+        + '\n'.join(output.splitlines()[-60:]))
+    for pkg in LINT_CLEAN:
+        suite = ET.parse(results / pkg / 'pytest.xml').getroot()
+        suite = suite if suite.tag == 'testsuite' else suite.find('testsuite')
+        counts = {k: int(suite.get(k)) for k in ('tests', 'failures', 'errors', 'skipped')}
+        assert counts['failures'] == counts['errors'] == 0, (pkg, counts)
+        ran = {case.get('classname').rsplit('.', 1)[-1] for case in suite.iter('testcase')
+               if case.find('skipped') is None}
+        assert {'test_flake8', 'test_pep257'} <= ran, (pkg, counts, ran)
+
+
 @pytest.mark.parametrize('pkg', PACKAGES)
 def test_workspace_dependencies_exist(pkg):
     root = package_xml(pkg)
@@ -130,7 +203,7 @@ def test_workspace_dependencies_exist(pkg):
         assert 'fmtej_controller' in internal
 
 
-@pytest.mark.parametrize('pkg', PACKAGES)
+@pytest.mark.parametrize('pkg', PYTHON_PACKAGES)
 def test_setup_py_installs_the_ament_layout(pkg):
     data_files = dict(setup_kwargs(pkg)['data_files'])
     assert data_files['share/ament_index/resource_index/packages'] == [f'resource/{pkg}']
@@ -176,7 +249,7 @@ def test_console_script_installed_where_ros2_run_looks(pkg, name, target):
     assert installed.get(name) == target, 'installed workspace is older than setup.py'
 
 
-@pytest.mark.parametrize('pkg', PACKAGES)
+@pytest.mark.parametrize('pkg', PYTHON_PACKAGES)
 def test_no_stale_installed_executables(pkg):
     lib = INSTALL / pkg / 'lib' / pkg
     installed = sorted(p.name for p in lib.iterdir()) if lib.is_dir() else []

@@ -14,6 +14,9 @@
   <exec_depend>fmtej_controller</exec_depend>
   <exec_depend>fmtej_vision</exec_depend>
   <exec_depend>fmtej_sim</exec_depend>
+  <!-- The arm's TF on the rig. RViz (rviz2, for rviz/fmtej.rviz) is the user's to install
+       on the PC with a screen, not a dependency of the rig's image. -->
+  <exec_depend>robot_state_publisher</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
 

@@ -20,6 +20,8 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>lifecycle_msgs</exec_depend>
+  <!-- fmtej/controller_state (fmtej_interfaces/ControllerState) -->
+  <exec_depend>fmtej_interfaces</exec_depend>
 
   <exec_depend>python3-numpy</exec_depend>
   <!-- scikit-fuzzy (the reference fuzzy implementation) imports scipy and networkx. -->
@@ -37,6 +39,9 @@
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
 
+  <test_depend>ament_copyright</test_depend>
+  <test_depend>ament_flake8</test_depend>
+  <test_depend>ament_pep257</test_depend>
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
 

@@ -29,6 +29,7 @@ setup(
             'fmtej-bench-fuzzy = fmtej_controller.bench_fuzzy:main',
             'controller_node = fmtej_controller.controller_node:main',
             'drive_node = fmtej_controller.drive_node:main',
+            'joint_state_merger = fmtej_controller.joint_state_merger:main',
         ],
     },
 )

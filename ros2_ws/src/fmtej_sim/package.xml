@@ -12,6 +12,10 @@
   <maintainer email="replace-with-your-lab@fmtej.invalid">fmtej maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- /tf, /tf_static (recorder_node, state_publisher_node). In the wheel environment
+       ros2_ws/wheel_env/tf2_msgs builds it (no wheel exists). -->
+  <exec_depend>tf2_msgs</exec_depend>
+  <exec_depend>fmtej_interfaces</exec_depend>
   <exec_depend>fmtej_controller</exec_depend>
   <exec_depend>fmtej_vision</exec_depend>
 
@@ -39,6 +43,9 @@
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
 
+  <test_depend>ament_copyright</test_depend>
+  <test_depend>ament_flake8</test_depend>
+  <test_depend>ament_pep257</test_depend>
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
 

@@ -33,6 +33,7 @@ setup(
             'rig_emulator_node = fmtej_sim.rig_emulator_node:main',
             'fmtej-graph = fmtej_sim.graph:main',
             'recorder_node = fmtej_sim.recorder_node:main',
+            'state_publisher_node = fmtej_sim.state_publisher_node:main',
             'fmtej-analyze = fmtej_sim.analyze:main',
             'fmtej-bag-recover = fmtej_sim.bag_recover:main',
             'fmtej-bench-graph = fmtej_sim.bench_graph:main',

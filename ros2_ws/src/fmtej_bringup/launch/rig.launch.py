@@ -14,6 +14,12 @@ configure and activate it by hand (``ros2 lifecycle set /fmtej_drive configure``
 zero torque until both joints are measured. Parameters: the installed
 config/fmtej_controller.yaml (controller and drive sections: the rig's numbers) and
 fmtej_vision's config/fmtej_vision.yaml, then ``calibration`` (written by fmtej-calibrate).
+The arm in RViz: fmtej_controller's ``joint_state_merger`` puts the drive's shoulder and the
+vision's elbow into ``robot/joint_states``, from which ``robot_state_publisher`` (the arm's
+URDF as ``robot_description``) publishes ``/tf`` and ``/tf_static`` (the vision's frame
+``fmtej_base`` included). RViz is not started here (it is no dependency of the rig's image):
+``rviz2 -d $(ros2 pkg prefix fmtej_bringup)/share/fmtej_bringup/rviz/fmtej.rviz`` shows the
+arm, its TF and the vision's frame.
 Arguments: ``serial_port``, ``baud``, ``camera_source``, ``camera_info``, ``controller``,
 ``trajectory``, ``calibration``, ``bag_path`` (empty: no recorder). The imports are guarded
 so that this file still imports in the wheel environment, where launch does not exist.
@@ -32,7 +38,8 @@ ARGUMENTS = {'serial_port': '/dev/ttyUSB0', 'baud': '115200', 'camera_source': '
              'camera_info': '', 'controller': 'fmtej_rig',
              'trajectory': 'case2', 'calibration': '', 'bag_path': ''}
 RECORDED = ['joint_states', 'vision/joint_states', 'effort_controller/commands',
-            'fmtej/state', '/diagnostics']
+            'fmtej/state', 'fmtej/controller_state', '/diagnostics', 'robot/joint_states',
+            '/tf', '/tf_static']
 
 
 def _nodes(context):
@@ -40,6 +47,8 @@ def _nodes(context):
     control = FindPackageShare('fmtej_controller').perform(context) + '/config/'
     vision = FindPackageShare('fmtej_vision').perform(context) + '/config/'
     files = [control + 'fmtej_controller.yaml', vision + 'fmtej_vision.yaml']
+    with open(control + '../urdf/fmtej_arm.urdf') as urdf:
+        description = urdf.read()
     if arg['calibration']:
         files.append(arg['calibration'])
     nodes = [
@@ -55,6 +64,10 @@ def _nodes(context):
                                   # the drive's cycle (100 Hz) and the camera's frames:
                                   # a missed frame is not yet a lost sensor
                                   'stale_timeout_s': 0.1}]),
+        Node(package='fmtej_controller', executable='joint_state_merger', output='screen'),
+        Node(package='robot_state_publisher', executable='robot_state_publisher',
+             output='screen', parameters=[{'robot_description': description}],
+             remappings=[('joint_states', 'robot/joint_states')]),
     ]
     if arg['camera_source']:
         nodes.append(Node(package='fmtej_vision', executable='camera_node', output='screen',

@@ -28,6 +28,7 @@ import math
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from fmtej_interfaces.msg import ControllerState
 from geometry_msgs.msg import PointStamped
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
@@ -38,8 +39,9 @@ from std_msgs.msg import Float64MultiArray, Int64MultiArray
 from std_srvs.srv import SetBool, Trigger
 
 from fmtej_controller.arm import PlanarArm
-from fmtej_controller.controller_settings import (check_settings, law_config, NodeSettings,
-                                                  refusal, STATE_NAMES, state_row)
+from fmtej_controller.controller_settings import (check_settings, controller_state_fields,
+                                                  law_config, NodeSettings, refusal,
+                                                  STATE_NAMES, state_row)
 from fmtej_controller.laws import LawConfig
 from fmtej_controller.node_runner import (declare_parameters, diagnostics_message, EXECUTORS,
                                           refuse_use_sim_time_changes, run_node)
@@ -102,6 +104,13 @@ class ControllerNode(Node):
         self._state_pub = self.create_publisher(
             JointState, 'fmtej/state',
             QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+        # The same row as a stamped message whose fields name themselves (PlotJuggler and
+        # Foxglove plot fmtej/controller_state.y by name); only while somebody reads it.
+        self._named_pub = self.create_publisher(
+            ControllerState, 'fmtej/controller_state',
+            QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+        self._named_fields = controller_state_fields(ControllerState)
+        self._named_msg = ControllerState()
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', reliable)
         # In lockstep every sample counts (the plant announces which ones each tick needs):
         # reliable, deep enough for the samples between two ticks.
@@ -126,7 +135,7 @@ class ControllerNode(Node):
         self._sent = None            # the command this tick sent (N m), if any
         self._cmd_msg = Float64MultiArray()
         self._state_msg = JointState(name=list(STATE_NAMES))
-        self._state_check, self._state_read = 0, True
+        self._state_check, self._state_read, self._named_read = 0, True, False
         self._state_readers = int(gp('wait_for_state_subscribers').value)
         if self._lockstep:
             self.create_subscription(Int64MultiArray, 'sim/lockstep', self._on_tick, reliable)
@@ -316,21 +325,33 @@ class ControllerNode(Node):
 
     def _publish_state(self, stamp_ns, tau, y_des, y, now, commanded, tick, internals):
         """fmtej/state: the step's command, reference, end-effector and internals, stamped with
-        the shoulder sample the step answers (so that bags join on stamps). Not serialised
+        the shoulder sample the step answers (so that bags join on stamps); the same row on
+        fmtej/controller_state, in the named fields of fmtej_interfaces/ControllerState
+        (only while somebody reads that, lockstep or not). Each is looked up at every step
+        while nobody reads it. Not serialised
         while nobody reads it (looked up at every step while nobody does, so a recorder that
         joins misses nothing, and every 200 steps while somebody does; always published in
         lockstep)."""
-        if not self._lockstep:
-            self._state_check -= 1
-            if self._state_check <= 0 or not self._state_read:
-                self._state_check = 200
-                self._state_read = self._state_pub.get_subscription_count() > 0
-            if not self._state_read:
-                return
-        msg = self._state_msg            # one message, refilled: built once, cheap to publish
-        msg.position = state_row(tau, y_des, y, now, commanded, tick, internals)
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(stamp_ns), 1_000_000_000)
-        self._state_pub.publish(msg)
+        self._state_check -= 1
+        if self._state_check <= 0 or not (self._state_read and self._named_read):
+            self._state_check = 200
+            self._state_read = self._state_pub.get_subscription_count() > 0
+            self._named_read = self._named_pub.get_subscription_count() > 0
+        if not (self._state_read or self._named_read or self._lockstep):
+            return
+        row = state_row(tau, y_des, y, now, commanded, tick, internals)
+        sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+        if self._state_read or self._lockstep:
+            msg = self._state_msg        # one message, refilled: built once, cheap to publish
+            msg.position = row
+            msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+            self._state_pub.publish(msg)
+        if self._named_read:
+            named = self._named_msg
+            for name, value in zip(self._named_fields, row):
+                setattr(named, name, value)
+            named.header.stamp.sec, named.header.stamp.nanosec = sec, nanosec
+            self._named_pub.publish(named)
 
     def _check_watchdog(self):
         """Zero torque, and say why, when no measurement came for watchdog_timeout_s of wall

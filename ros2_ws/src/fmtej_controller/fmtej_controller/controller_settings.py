@@ -145,6 +145,18 @@ def refusal(values: Mapping[str, Any], build: Any) -> Optional[str]:
     return None
 
 
+def controller_state_fields(message_class: Any) -> tuple[str, ...]:
+    """The fields of fmtej_interfaces/ControllerState that :func:`state_row`'s values go to,
+    in :data:`STATE_NAMES` order (the message's own order; names lower-cased where ROS
+    requires it: D1 -> d1, kI_eff -> ki_eff). Raises ValueError when the message and
+    STATE_NAMES disagree."""
+    fields = tuple(f for f in message_class.get_fields_and_field_types() if f != 'header')
+    if tuple(n.lower() for n in STATE_NAMES) != fields:
+        raise ValueError(f'ControllerState.msg fields {fields} are not STATE_NAMES '
+                         f'{STATE_NAMES} (lower-cased): rebuild fmtej_interfaces')
+    return fields
+
+
 def state_row(tau: float, y_des: float, y: float, now: float, commanded: bool, tick: int,
               internals: Optional[Mapping[str, Sequence[float]]]) -> list[float]:
     """The ``position`` of one ``fmtej/state`` message, in the order of :data:`STATE_NAMES`

@@ -8,7 +8,8 @@
      kinematics of the joint chain against fmtej_controller.arm.
      The arm moves in the x-y plane of base_link; both joints turn about z; a link's x axis
      runs along it, so q = 0 is the arm stretched along x (the core's convention).
-     Used by robot_state_publisher from joint_states (shoulder) and vision/joint_states (elbow). -->
+     Used by robot_state_publisher from robot/joint_states (both joints: the drive's shoulder
+     and the vision's elbow, merged by fmtej_controller's joint_state_merger). -->
 <robot name="fmtej_arm">
   <material name="grey"><color rgba="0.6 0.6 0.6 1"/></material>
   <material name="base_marker"><color rgba="0 0 1 1"/></material>
@@ -73,6 +74,13 @@
   <link name="tip_link"/>
 
   <!-- Camera markers (fmtej_vision): base, elbow and tip, each its own colour. -->
+  <!-- The vision node's frame (its frame_id, fmtej_base): the plane of the markers, origin on
+       the shoulder axis, x along the stretched arm at q = 0 (docs/vision.md). -->
+  <joint name="fmtej_base_joint" type="fixed">
+    <parent link="base_link"/><child link="fmtej_base"/><origin xyz="0 0 0.03"/>
+  </joint>
+  <link name="fmtej_base"/>
+
   <joint name="base_marker_joint" type="fixed">
     <parent link="base_link"/><child link="base_marker"/><origin xyz="0 0 0.03"/>
   </joint>

@@ -27,9 +27,9 @@ import sys
 
 from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
 from rosbags.rosbag2.metadata import parse_qos
-from rosbags.typesys import get_typestore, Stores
 
 from fmtej_sim.bag_integrity import Digest, write_integrity
+from fmtej_sim.bag_types import fmtej_typestore
 
 MAGIC = b'\x89MCAP0\r\n'
 OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x03, 0x04, 0x05, 0x06
@@ -103,13 +103,13 @@ def _record(op: int, body: bytes, scan: Scan) -> None:
         cid, _seq, log_time, _pub = struct.unpack('<HIQQ', buf.read(22))
         scan.messages.append((cid, log_time, body[22:]))
     elif op == OP_CHUNK:
-        _start, _end, size, _crc = struct.unpack('<QQQI', buf.read(28))
+        _start, _end, size, crc = struct.unpack('<QQQI', buf.read(28))
         compression = _string(buf)
         (n,) = struct.unpack('<Q', buf.read(8))
         records = buf.read(n)
         if len(records) != n:
             raise ValueError('chunk shorter than it says')
-        records = _decompress(records, compression, size)
+        records = _decompress(records, compression, size, crc)
         inner = Scan()
         _records(records, 0, inner, top=False)
         if inner.why:
@@ -119,19 +119,13 @@ def _record(op: int, body: bytes, scan: Scan) -> None:
         scan.messages.extend(inner.messages)
 
 
-def _decompress(data: bytes, compression: str, size: int) -> bytes:
-    if compression == '':
-        return data
-    if compression == 'zstd':
-        try:
-            from compression import zstd            # Python 3.14
-        except ImportError:
-            from backports import zstd              # what rosbags installs before 3.14
-        return zstd.decompress(data)
-    if compression == 'lz4':
-        from lz4.frame import decompress
-        return decompress(data)
-    raise ValueError(f'unknown chunk compression {compression!r}')
+def _decompress(data: bytes, compression: str, size: int, crc: int) -> bytes:
+    """A chunk's records: rosbags' own decompression ('', lz4, zstd) and CRC check."""
+    from rosbags.rosbag2.storage_mcap import decompress
+    try:
+        return decompress(data, compression, size, crc)
+    except Exception as exc:       # rosbags raises its ReaderError, or the codec's own
+        raise ValueError(f'a chunk that does not decompress ({exc})') from None
 
 
 def scan_mcap(path: Path) -> Scan:
@@ -172,7 +166,7 @@ def recover(bag: Path, out: Path) -> tuple[Scan, dict[str, int]]:
     scan = scan_mcap(bag_file(bag))
     if out.exists():
         raise RecoverError(f'{out}: exists already; choose another --out')
-    typestore = get_typestore(Stores.ROS2_JAZZY)
+    typestore = fmtej_typestore()
     writer = Writer(out, version=BAG_VERSION, storage_plugin=StoragePlugin.MCAP)
     counts: dict[str, int] = {}
     digests: dict[str, Digest] = {}

@@ -255,7 +255,7 @@ DRAIN_S = 0.3
 def run_graph(scenario: Scenario, controller: str, out: str | Path,
               control_rate_hz: float | None = None, time_scale: float | None = None,
               log: Callable[[str], object] = print, camera: Mapping[str, Any] | None = None,
-              domain: int | None = None, lockstep: bool = True) -> Path:
+              domain: int | None = None, lockstep: bool = True, tf: bool = False) -> Path:
     """Start plant, controller and recorder for a parsed scenario
     (:func:`fmtej_sim.scenario.parse`); stop at the duration; return the bag path.
 
@@ -264,7 +264,11 @@ def run_graph(scenario: Scenario, controller: str, out: str | Path,
     ``DRAIN_S`` for the controller's last steps to reach the recorder, the recorder is
     stopped first (it drains what was delivered and closes the bag) and the controller after
     it. Nothing here spins a ROS node, so the graph keeps the CPU.
-    ``camera``: see :func:`graph_parameters`; the vision node then runs as well.
+    ``camera``: see :func:`graph_parameters`; the vision node then runs as well. ``tf``: the
+    arm's TF as on the rig: fmtej_controller's ``joint_state_merger`` (``robot/joint_states``)
+    and the wheel environment's robot_state_publisher, ``state_publisher_node``; the bag then
+    holds ``robot/joint_states``, ``/tf``, ``/tf_static`` and ``fmtej/controller_state`` (the
+    controller's state in named fields), what RViz, Foxglove and PlotJuggler show.
     The nodes run on a ROS domain of their own (:func:`private_domain`; ``domain`` forces
     one). SIGINT, SIGTERM or SIGHUP stop the nodes (the recorder first, so the bag is closed)
     and raise :class:`GraphStopped`; a repeated signal does not interrupt that.
@@ -289,8 +293,14 @@ def run_graph(scenario: Scenario, controller: str, out: str | Path,
     params = graph_parameters(scenario, controller, control_rate_hz, time_scale, bag, camera,
                               lockstep)
     params['fmtej_plant']['stop_after_s'] = duration
+    if tf:
+        from fmtej_sim.recorder_node import VIEWER_TOPICS
+        params['fmtej_recorder']['topics'] = list(params['fmtej_recorder']['topics']) + [
+            t for t in VIEWER_TOPICS if t not in params['fmtej_recorder']['topics']]
+        params['fmtej_plant']['wait_for_subscribers'] += 1     # the merger's joint_states
     args = ['--params-file', str(write_params_file(params, out / 'params.yaml'))]
-    names = ('plant', 'controller', 'recorder') + (('vision',) if camera is not None else ())
+    names = (('plant', 'controller', 'recorder') + (('vision',) if camera is not None else ())
+             + (('merger', 'state_publisher') if tf else ()))
     logs = {name: open(out / f'{name}.log', 'w') for name in names}
     procs = {}
     wall = time.monotonic()
@@ -306,6 +316,13 @@ def run_graph(scenario: Scenario, controller: str, out: str | Path,
             if camera is not None:
                 procs['vision'] = start_node('fmtej_vision', 'vision_node', args,
                                              logs['vision'], env)
+            if tf:
+                procs['merger'] = start_node('fmtej_controller', 'joint_state_merger', args,
+                                             logs['merger'], env)
+                procs['state_publisher'] = start_node(
+                    'fmtej_sim', 'state_publisher_node',
+                    args + ['-r', 'joint_states:=robot/joint_states'], logs['state_publisher'],
+                    env)
             procs['plant'] = start_node('fmtej_sim', 'plant_node', args, logs['plant'], env)
             limit = 60.0 + 5.0 * duration / min(time_scale, 1.0)
             while procs['plant'].poll() is None:
@@ -323,7 +340,8 @@ def run_graph(scenario: Scenario, controller: str, out: str | Path,
             time.sleep(DRAIN_S)
         finally:
             shield()                 # a repeated signal must not cut the clean-up short
-            for name in ('recorder', 'controller', 'vision', 'plant'):
+            for name in ('recorder', 'controller', 'vision', 'merger', 'state_publisher',
+                         'plant'):
                 if name in procs:
                     stop_process(procs[name])
             for handle in logs.values():
@@ -362,6 +380,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                         'fps=30 or latency_s=0.03; repeatable')
     parser.add_argument('--out', help='output folder (must not hold a bag yet); default '
                         'results/graph/<scenario>-<controller>-<date-time>')
+    parser.add_argument('--tf', action='store_true',
+                        help="the arm's TF as on the rig (joint_state_merger and a "
+                        'robot_state_publisher) and fmtej/controller_state, recorded in the '
+                        'bag for RViz, Foxglove and PlotJuggler')
     parser.add_argument('--domain', type=int, choices=range(0, 233), metavar='ID',
                         help='ROS_DOMAIN_ID for the nodes (default: a free one claimed for '
                         'this run, so two graphs on one machine cannot cross)')
@@ -399,7 +421,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                                 f'{args.time_scale}')
         bag = run_graph(parsed, args.controller, args.out, args.control_rate,
                         args.time_scale, camera=camera, domain=args.domain,
-                        lockstep=not args.no_lockstep)
+                        lockstep=not args.no_lockstep, tf=args.tf)
     except GraphStopped as exc:
         print(f'fmtej-graph: {exc}: the nodes are stopped and the bag in {args.out} is closed',
               file=sys.stderr)

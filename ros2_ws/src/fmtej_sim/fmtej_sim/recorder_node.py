@@ -39,6 +39,7 @@ import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
+from fmtej_interfaces.msg import ControllerState
 from geometry_msgs.msg import PointStamped
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
 import rclpy
@@ -50,12 +51,13 @@ from rclpy.signals import SignalHandlerOptions
 from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness, QosReliability,
                                 QosTime)
 from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
-from rosbags.typesys import get_typestore, Stores
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Float64MultiArray
+from tf2_msgs.msg import TFMessage
 
 from fmtej_sim.bag_integrity import Digest, write_integrity
+from fmtej_sim.bag_types import fmtej_typestore
 from fmtej_sim.bag_paths import DEFAULT_BAG_PATH, new_bag_path, TIME_FIELD
 
 # The topics of the fmtej graph (docs: DESIGN topic table): name -> (message class, sensor).
@@ -69,12 +71,19 @@ TOPIC_TYPES = {
     'sim/ground_truth': (JointState, False),
     'effort_controller/commands': (Float64MultiArray, False),
     'fmtej/state': (JointState, False),
+    'fmtej/controller_state': (ControllerState, False),
     'fmtej/reference': (PointStamped, False),
     'fmtej/end_effector': (PointStamped, False),
     'fmtej/debug': (Float64MultiArray, False),
     '/clock': (Clock, True),
     '/diagnostics': (DiagnosticArray, False),
+    'robot/joint_states': (JointState, False),
+    '/tf': (TFMessage, False),
+    '/tf_static': (TFMessage, False),
 }
+LATCHED = {'/tf_static'}    # transient local: the recorder gets what was published before it
+VIEWER_TOPICS = ['robot/joint_states', '/tf', '/tf_static', 'fmtej/controller_state']
+"""What RViz, Foxglove and PlotJuggler show (fmtej-graph --tf records them too)."""
 DEFAULT_TOPICS = ['joint_states', 'vision/joint_states', 'sim/ground_truth',
                   'effort_controller/commands', 'fmtej/state', '/diagnostics']
 STORAGES = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
@@ -174,7 +183,7 @@ class RecorderNode(Node):
             kinds.setdefault(self.resolve_topic_name(name), lookup_topic(name))
         depth = int(gp('queue_depth').value)
 
-        self._typestore = get_typestore(Stores.ROS2_JAZZY)
+        self._typestore = fmtej_typestore()
         try:
             self._writer = Writer(path, version=BAG_VERSION, storage_plugin=STORAGES[storage])
             self._writer.open()
@@ -200,7 +209,9 @@ class RecorderNode(Node):
             qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
                              reliability=(ReliabilityPolicy.BEST_EFFORT if sensor
                                           else ReliabilityPolicy.RELIABLE),
-                             durability=DurabilityPolicy.VOLATILE)
+                             durability=(DurabilityPolicy.TRANSIENT_LOCAL
+                                         if topic in LATCHED
+                                         else DurabilityPolicy.VOLATILE))
             self.create_subscription(msg_class, topic, functools.partial(self._on_message, topic),
                                      qos, raw=True)
         self.get_logger().info(f'recording {len(kinds)} topics to {path} ({storage}): '

@@ -1,4 +1,5 @@
-"""Joint angles of the planar 2-link arm from its three markers (pure, no rclpy).
+"""
+Joint angles of the planar 2-link arm from its three markers (pure, no rclpy).
 
 Conventions of :mod:`fmtej_controller.arm`: the absolute angle of link k is
 ``theta_k = q_1 + ... + q_k`` measured from the work plane's x axis, so
@@ -16,10 +17,9 @@ from dataclasses import dataclass
 import math
 from typing import overload
 
+from fmtej_vision.errors import FrameRejected, VisionError
 import numpy as np
 import numpy.typing as npt
-
-from fmtej_vision.errors import FrameRejected, VisionError
 
 
 @overload
@@ -31,7 +31,7 @@ def wrap_angle(a: np.ndarray) -> np.ndarray: ...
 
 
 def wrap_angle(a: float | np.ndarray) -> float | np.ndarray:
-    """a wrapped to (-pi, pi] (rad); a float or a numpy array."""
+    """Wrap a to (-pi, pi] (rad); a float or a numpy array."""
     if isinstance(a, np.ndarray):
         return math.pi - np.mod(math.pi - a, 2.0 * math.pi)
     return math.pi - (math.pi - float(a)) % (2.0 * math.pi)
@@ -39,7 +39,8 @@ def wrap_angle(a: float | np.ndarray) -> float | np.ndarray:
 
 @dataclass(frozen=True)
 class ArmGeometry:
-    """What the markers must satisfy.
+    """
+    What the markers must satisfy.
 
     :param lengths: link lengths (2,) m.
     :param length_tolerance_m: allowed |measured - configured| link length (m).
@@ -73,8 +74,12 @@ class ArmGeometry:
 
 @dataclass(frozen=True)
 class ArmAngles:
-    """Angles of one frame: ``q`` = (shoulder, elbow) joint angles (rad, wrapped),
-    ``theta`` = absolute link angles (rad), ``measured_lengths`` (m)."""
+    """
+    Angles of one frame.
+
+    ``q`` = (shoulder, elbow) joint angles (rad, wrapped), ``theta`` = absolute link angles
+    (rad), ``measured_lengths`` (m).
+    """
 
     q: tuple
     theta: tuple
@@ -82,7 +87,8 @@ class ArmAngles:
 
 
 def arm_angles(points_xy: npt.ArrayLike, geometry: ArmGeometry) -> ArmAngles:
-    """:class:`ArmAngles` from base, elbow, tip positions (3, 2) m in the work plane.
+    """
+    :class:`ArmAngles` from base, elbow, tip positions (3, 2) m in the work plane.
 
     :raises FrameRejected: the geometry check fails; the message gives the numbers.
     """
@@ -120,7 +126,8 @@ def arm_angles(points_xy: npt.ArrayLike, geometry: ArmGeometry) -> ArmAngles:
 
 
 class RateEstimator:
-    """Angular velocity of a wrapped angle by a filtered derivative.
+    """
+    Angular velocity of a wrapped angle by a filtered derivative.
 
     The backward difference of successive samples (the step wrapped, so crossing +-pi is a
     small step) over their time stamps, through a first-order low-pass of cut-off

@@ -1,4 +1,5 @@
-"""fmtej-calibrate: the planar calibration YAML from one image of reference markers.
+"""
+fmtej-calibrate: the planar calibration YAML from one image of reference markers.
 
     fmtej-calibrate --image target.png --points-file target.yaml -o calibration.yaml
 
@@ -20,13 +21,12 @@ from collections.abc import Callable
 import sys
 
 import cv2
-import numpy as np
-import yaml
-
 from fmtej_vision.calibration import (Calibration, match_references, reprojection_errors,
                                       write_calibration)
 from fmtej_vision.detection import DetectorConfig, find_blobs
 from fmtej_vision.errors import VisionError
+import numpy as np
+import yaml
 
 # An asymmetric target of 6 markers over the rig's work plane (m): no symmetry of the layout
 # maps it onto itself, so the assignment is unique.
@@ -42,7 +42,7 @@ def _numbers(text, count, name):
 
 
 def _hue(text):
-    """An OpenCV hue in [0, 180) (half degrees), for argparse."""
+    """Parse an OpenCV hue in [0, 180) (half degrees), for argparse."""
     try:
         value = float(text)
     except ValueError:
@@ -54,7 +54,7 @@ def _hue(text):
 
 
 def common_arguments(ap: argparse.ArgumentParser) -> None:
-    """The options of every calibration command: the target, the hue, the output."""
+    """Add the options of every calibration command: the target, the hue, the output."""
     ap.add_argument('--points-file', help='YAML with points: [[x, y], ...] in m (default: the '
                     'built-in 6-marker target)')
     ap.add_argument('--hue', type=_hue, default=0.0,
@@ -63,7 +63,11 @@ def common_arguments(ap: argparse.ArgumentParser) -> None:
 
 
 def target_points(points_file: str | None) -> np.ndarray:
-    """The reference markers' work-plane positions (m): the file's, or :data:`DEFAULT_TARGET`."""
+    """
+    Return the reference markers' work-plane positions (m).
+
+    They are the file's, or :data:`DEFAULT_TARGET`.
+    """
     if not points_file:
         return np.array(DEFAULT_TARGET)
     with open(points_file) as f:
@@ -73,8 +77,12 @@ def target_points(points_file: str | None) -> np.ndarray:
 def calibrate_image(image: np.ndarray, points: np.ndarray, hue: float,
                     camera_matrix: np.ndarray | None = None, distortion: np.ndarray | None = None,
                     log: Callable[[str], object] = print) -> Calibration:
-    """The calibration of one BGR image of the markers at ``points`` (m); prints the
-    reprojection errors and returns the :class:`fmtej_vision.calibration.Calibration`."""
+    """
+    Calibrate from one BGR image of the markers at ``points`` (m).
+
+    Prints the reprojection errors and returns the
+    :class:`fmtej_vision.calibration.Calibration`.
+    """
     blobs = find_blobs(image, hue, DetectorConfig())
     pixels = np.array([[b.u, b.v] for b in blobs]).reshape(-1, 2)
     calib, order = match_references(pixels, points, camera_matrix=camera_matrix,
@@ -89,7 +97,8 @@ def calibrate_image(image: np.ndarray, points: np.ndarray, hue: float,
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog='fmtej-calibrate', description=__doc__.split('\n')[0])
+    ap = argparse.ArgumentParser(prog='fmtej-calibrate',
+                                 description=__doc__.strip().split('\n')[0])
     ap.add_argument('--image', required=True,
                     help='image file (png, jpg) of the reference markers')
     common_arguments(ap)

@@ -1,4 +1,5 @@
-"""Planar calibration: image pixels -> work-plane metres (pure: numpy + OpenCV + PyYAML).
+"""
+Planar calibration: image pixels -> work-plane metres (pure: numpy + OpenCV + PyYAML).
 
 The markers move in one plane, so a homography H (3, 3) maps undistorted pixels to the plane:
 ``[x, y, 1] ~ H [u, v, 1]``. It is fitted (:func:`fit_calibration`, ``cv2.findHomography``)
@@ -22,18 +23,18 @@ from pathlib import Path
 from typing import Any
 
 import cv2
+from fmtej_vision.errors import CalibrationError
 import numpy as np
 import numpy.typing as npt
 import yaml
-
-from fmtej_vision.errors import CalibrationError
 
 NODE_NAME = 'fmtej_vision'
 
 
 @dataclass(frozen=True)
 class Calibration:
-    """Pixel -> work-plane mapping.
+    """
+    Pixel -> work-plane mapping.
 
     :param homography: H (3, 3), undistorted pixel (u, v, 1) -> plane (x, y, 1) in m.
     :param camera_matrix: K (3, 3) pixels, used with ``distortion`` to undistort pixels.
@@ -107,8 +108,11 @@ class Calibration:
         return px.reshape(-1, 2)
 
     def scale_m_per_px(self, pixels: npt.ArrayLike) -> np.ndarray:
-        """Work-plane metres per pixel (N,) near each of the pixels (N, 2) (mean of the two
-        image axes)."""
+        """
+        Return the work-plane metres per pixel (N,) near each of the pixels (N, 2).
+
+        Each value is the mean of the two image axes.
+        """
         p = np.asarray(pixels, float).reshape(-1, 2)
         pts = self.pixel_to_plane(np.vstack([p, p + [1.0, 0.0], p + [0.0, 1.0]]))
         n = len(p)
@@ -127,7 +131,8 @@ def fit_calibration(pixels: npt.ArrayLike, points_xy: npt.ArrayLike,
                     camera_matrix: npt.ArrayLike | None = None,
                     distortion: npt.ArrayLike | None = None, width: int = 0,
                     height: int = 0) -> Calibration:
-    """Fit the homography from observed pixels (N, 2) of references at points_xy (N, 2) m.
+    """
+    Fit the homography from observed pixels (N, 2) of references at points_xy (N, 2) m.
 
     :raises CalibrationError: fewer than 4 pairs, or points that fix no homography (three on a
         line among four, all on a line).
@@ -164,7 +169,8 @@ def fit_calibration(pixels: npt.ArrayLike, points_xy: npt.ArrayLike,
 
 def match_references(pixels: npt.ArrayLike, points_xy: npt.ArrayLike, max_rms_px: float = 2.0,
                      margin: float = 5.0, **calib_args: Any) -> tuple[Calibration, list[int]]:
-    """Which pixel shows which reference: the assignment with the least RMS reprojection error.
+    """
+    Which pixel shows which reference: the assignment with the least RMS reprojection error.
 
     :param pixels: detected pixels (N, 2), any order; points_xy the references (N, 2) m.
     :param max_rms_px: the best assignment must reproject within this RMS (pixels).
@@ -202,7 +208,7 @@ def match_references(pixels: npt.ArrayLike, points_xy: npt.ArrayLike, max_rms_px
 
 
 def calibration_parameters(calib: Calibration) -> dict[str, Any]:
-    """The node parameters (dict) that carry a calibration."""
+    """Return the node parameters (dict) that carry a calibration."""
     params = {'homography': [float(v) for v in calib.homography.ravel()],
               'image_width': int(calib.width), 'image_height': int(calib.height)}
     if calib.camera_matrix is not None:
@@ -224,8 +230,11 @@ def write_calibration(path: str | Path, calib: Calibration, comment: str = '',
 
 
 def calibration_from_parameters(params: Mapping[str, Any]) -> Calibration:
-    """A :class:`Calibration` from a dict of node parameters (homography, camera_matrix,
-    distortion, image_width, image_height)."""
+    """
+    Make a :class:`Calibration` from a dict of node parameters.
+
+    The parameters used: homography, camera_matrix, distortion, image_width, image_height.
+    """
     if 'homography' not in params:
         raise CalibrationError('no homography in the calibration parameters: run '
                                'fmtej-calibrate or set the homography parameter')
@@ -241,8 +250,11 @@ def calibration_from_parameters(params: Mapping[str, Any]) -> Calibration:
 
 
 def read_calibration(path: str | Path, node_name: str = NODE_NAME) -> Calibration:
-    """Read a calibration file written by :func:`write_calibration` (or any parameter file of
-    the node that has a homography)."""
+    """
+    Read a calibration file written by :func:`write_calibration`.
+
+    Any parameter file of the node that has a homography is read as well.
+    """
     with open(path) as f:
         doc = yaml.safe_load(f)
     try:

@@ -1,4 +1,5 @@
-"""Camera-info YAML, the format ROS camera drivers and camera_calibration write (pure).
+"""
+Camera-info YAML, the format ROS camera drivers and camera_calibration write (pure).
 
 The file (``camera_calibration_parsers``' YAML)::
 
@@ -21,9 +22,8 @@ import math
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from fmtej_vision.errors import CalibrationError
+import yaml
 
 _MATRICES = (('camera_matrix', 'k', 3, 3), ('rectification_matrix', 'r', 3, 3),
              ('projection_matrix', 'p', 3, 4))
@@ -44,7 +44,11 @@ def _matrix(doc, key, rows, cols, where):
 
 
 def load_camera_info(path: str | Path) -> dict[str, Any]:
-    """CameraInfo fields from a camera-info YAML file; CalibrationError saying what is wrong."""
+    """
+    Read the CameraInfo fields from a camera-info YAML file.
+
+    :raises CalibrationError: saying what is wrong.
+    """
     try:
         doc = yaml.safe_load(open(path).read())
     except (OSError, yaml.YAMLError) as exc:

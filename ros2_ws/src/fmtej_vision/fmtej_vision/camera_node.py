@@ -1,4 +1,5 @@
-"""Camera node: ``camera/image_raw`` and ``camera/camera_info`` from a V4L2 device or a video file.
+"""
+Camera node: ``camera/image_raw`` and ``camera/camera_info`` from a V4L2 device or a video file.
 
 OpenCV's VideoCapture reads the frames in a reader thread (a device blocks until its next
 frame; the executor must not), which stamps each frame with the node clock when it arrives and
@@ -19,13 +20,12 @@ import time
 
 import cv2
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from fmtej_controller.node_runner import run_node
+from fmtej_vision.camera_info import load_camera_info
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image
-
-from fmtej_controller.node_runner import run_node
-from fmtej_vision.camera_info import load_camera_info
 
 
 class CameraSourceError(ValueError):
@@ -33,7 +33,7 @@ class CameraSourceError(ValueError):
 
 
 def open_source(source, width=0, height=0, fps=0.0, exposure=-1.0):
-    """An opened cv2.VideoCapture and whether it is a live device (not a file)."""
+    """Open a source: return a cv2.VideoCapture and whether it is a live device (not a file)."""
     live = source.isdigit() or source.startswith('/dev/')
     if not live and not Path(source).is_file():
         raise CameraSourceError(f'camera source {source!r} is neither a device nor a file')
@@ -59,13 +59,13 @@ class CameraNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('fmtej_camera', **kwargs)
-        ro = dict(read_only=True)
+        ro = {'read_only': True}
         for name, default, text in (
                 ('source', '/dev/video0', 'V4L2 device, device index or video file'),
                 ('width', 640, 'frame width asked of a device (pixels; 0: its default)'),
                 ('height', 480, 'frame height asked of a device (pixels; 0: its default)'),
                 ('fps', 0.0, 'frame rate (Hz): asked of a device, played from a file; 0: '
-                             'the source\'s own'),
+                             "the source's own"),
                 ('exposure', -1.0, 'CAP_PROP_EXPOSURE of a device; -1: auto exposure'),
                 ('camera_info_file', '', 'camera-info YAML (ROS format); empty: none'),
                 ('frame_id', 'camera', 'header.frame_id of the frames'),

@@ -1,4 +1,5 @@
-"""Colour-marker detection with sub-pixel centroids (pure: numpy + OpenCV, no rclpy).
+"""
+Colour-marker detection with sub-pixel centroids (pure: numpy + OpenCV, no rclpy).
 
 Each marker is a saturated disc of its own hue (base, elbow, tip); the links and the
 background are grey. Two passes per frame:
@@ -18,15 +19,17 @@ background are grey. Two passes per frame:
 from dataclasses import dataclass, replace
 
 import cv2
-import numpy as np
-
 from fmtej_vision.errors import FrameRejected, VisionError
+import numpy as np
 
 
 @dataclass(frozen=True)
 class MarkerSpec:
-    """One marker colour: ``name`` and ``hue`` in OpenCV units (0..179; blue 120, green 60,
-    red 0)."""
+    """
+    One marker colour.
+
+    ``name``, and ``hue`` in OpenCV units (0..179; blue 120, green 60, red 0).
+    """
 
     name: str
     hue: float
@@ -37,7 +40,8 @@ DEFAULT_MARKERS = (MarkerSpec('base', 120.0), MarkerSpec('elbow', 60.0), MarkerS
 
 @dataclass(frozen=True)
 class DetectorConfig:
-    """Thresholds of :func:`detect_markers`.
+    """
+    Thresholds of :func:`detect_markers`.
 
     :param markers: the marker colours, in the order they are reported.
     :param hue_tolerance: half-width of each hue window (OpenCV hue units, 180 per turn).
@@ -84,8 +88,12 @@ class DetectorConfig:
 
 @dataclass(frozen=True)
 class Blob:
-    """A detected marker: centroid (u, v) in pixels, its chroma-weighted area (pixels of full
-    coverage) and the number of coarse components its colour had."""
+    """
+    A detected marker.
+
+    Its centroid (u, v) in pixels, its chroma-weighted area (pixels of full coverage) and the
+    number of coarse components its colour had.
+    """
 
     name: str
     u: float
@@ -111,8 +119,8 @@ class MarkerDetector:
         self._hue_lut = []
         for m in c.markers:
             bounds = [(np.array([lo, c.saturation_min, c.value_min]),
-                       np.array([hi, 255.0, 255.0])) for lo, hi in _hue_ranges(m.hue,
-                                                                                 c.hue_tolerance)]
+                       np.array([hi, 255.0, 255.0]))
+                      for lo, hi in _hue_ranges(m.hue, c.hue_tolerance)]
             self._coarse.append(bounds)
             # Fine pass: a wider hue window (the edge pixels of a blurred disc keep its hue).
             hue = np.arange(180)
@@ -130,7 +138,8 @@ class MarkerDetector:
         self._max_extent = 2.0 * np.sqrt(c.max_area_px / np.pi) + 2 * c.coarse_step
 
     def detect(self, image: np.ndarray) -> dict[str, Blob]:
-        """Blobs {name: :class:`Blob`} of every configured marker in a BGR frame (H, W, 3).
+        """
+        Blobs {name: :class:`Blob`} of every configured marker in a BGR frame (H, W, 3).
 
         :raises FrameRejected: a marker missing, or a marker colour seen more than once.
         """
@@ -168,8 +177,12 @@ class MarkerDetector:
         return blobs
 
     def _components(self, image, hsv, m, k, offset):
-        """The marker of colour k in (a window at ``offset`` of) the coarse HSV image: exactly
-        one connected component of an area in [min_area_px, max_area_px]."""
+        """
+        Find the marker of colour k in (a window at ``offset`` of) the coarse HSV image.
+
+        The marker is exactly one connected component of an area in
+        [min_area_px, max_area_px].
+        """
         c = self.config
         s = c.coarse_step
         bounds = self._coarse[k]
@@ -221,9 +234,12 @@ class MarkerDetector:
 
 
 def find_blobs(image: np.ndarray, hue: float, config: DetectorConfig | None = None) -> list[Blob]:
-    """Every blob (list of :class:`Blob`, sub-pixel centroids) of one hue in a BGR frame: the
-    reference markers of a calibration target. Components outside [min_area_px, max_area_px]
-    are skipped."""
+    """
+    Find every blob (list of :class:`Blob`, sub-pixel centroids) of one hue in a BGR frame.
+
+    The blobs are the reference markers of a calibration target. Components outside
+    [min_area_px, max_area_px] are skipped.
+    """
     c = config if config is not None else DetectorConfig(markers=(MarkerSpec('ref', hue),))
     det = MarkerDetector(replace(c, markers=(MarkerSpec('ref', hue),)))
     s = c.coarse_step

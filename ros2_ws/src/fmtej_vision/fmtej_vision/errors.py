@@ -10,8 +10,12 @@ class ImageFormatError(VisionError):
 
 
 class FrameRejected(VisionError):
-    """A frame refused by the detector or the geometry check; ``reason`` is a short tag
-    ('missing', 'extra', 'geometry', 'overlap', 'base', 'size') for the statistics."""
+    """
+    A frame refused by the detector or the geometry check.
+
+    ``reason`` is a short tag ('missing', 'extra', 'geometry', 'overlap', 'base', 'size') for
+    the statistics.
+    """
 
     def __init__(self, message, reason):
         super().__init__(message)

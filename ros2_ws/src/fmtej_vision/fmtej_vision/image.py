@@ -1,4 +1,5 @@
-"""sensor_msgs/Image fields <-> numpy arrays, without cv_bridge and without rclpy.
+"""
+sensor_msgs/Image fields <-> numpy arrays, without cv_bridge and without rclpy.
 
 The functions take the message's plain fields (encoding, height, width, step, data), so the
 node passes ``msg.encoding, msg.height, ...`` and the tests pass bytes.
@@ -7,9 +8,8 @@ node passes ``msg.encoding, msg.height, ...`` and the tests pass bytes.
 import array
 from typing import Any
 
-import numpy as np
-
 from fmtej_vision.errors import ImageFormatError
+import numpy as np
 
 # encoding -> channels; rgb8 / rgba8 / bgra8 are converted to BGR.
 ENCODINGS = {'bgr8': 3, 'rgb8': 3, 'bgra8': 4, 'rgba8': 4, 'mono8': 1}
@@ -17,7 +17,8 @@ ENCODINGS = {'bgr8': 3, 'rgb8': 3, 'bgra8': 4, 'rgba8': 4, 'mono8': 1}
 
 def image_to_array(encoding: str, height: int, width: int, step: int,
                    data: bytes | bytearray | memoryview | array.array | np.ndarray) -> np.ndarray:
-    """The frame of an Image message as (H, W, 3) BGR uint8, or (H, W) uint8 for mono8.
+    """
+    Return the frame of an Image message as (H, W, 3) BGR uint8, or (H, W) uint8 for mono8.
 
     :param data: the message's ``data`` (bytes, bytearray, array.array('B') or a buffer).
     :raises ImageFormatError: unsupported encoding, zero size, a step shorter than a row, or
@@ -55,14 +56,18 @@ def image_to_array(encoding: str, height: int, width: int, step: int,
 
 
 def array_to_fields(frame: np.ndarray) -> dict[str, Any]:
-    """Image message fields for a (H, W, 3) BGR or (H, W) uint8 array: dict(height, width,
-    encoding, is_bigendian, step, data) with data as bytes."""
+    """
+    Return the Image message fields for a (H, W, 3) BGR or (H, W) uint8 array.
+
+    The fields are a dict(height, width, encoding, is_bigendian, step, data) with data as
+    bytes.
+    """
     frame = np.ascontiguousarray(frame)
     if frame.dtype != np.uint8 or frame.ndim not in (2, 3) or (
             frame.ndim == 3 and frame.shape[2] != 3):
         raise ImageFormatError('array_to_fields needs a uint8 (H, W, 3) BGR or (H, W) frame, '
                                f'got {frame.dtype} {frame.shape}')
     channels = 1 if frame.ndim == 2 else 3
-    return dict(height=frame.shape[0], width=frame.shape[1],
-                encoding='mono8' if channels == 1 else 'bgr8', is_bigendian=0,
-                step=frame.shape[1] * channels, data=frame.tobytes())
+    return {'height': frame.shape[0], 'width': frame.shape[1],
+            'encoding': 'mono8' if channels == 1 else 'bgr8', 'is_bigendian': 0,
+            'step': frame.shape[1] * channels, 'data': frame.tobytes()}

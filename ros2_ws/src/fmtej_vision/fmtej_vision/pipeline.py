@@ -1,4 +1,5 @@
-"""One frame in, joint angles out: detection -> calibration -> geometry (pure, no rclpy).
+"""
+One frame in, joint angles out: detection -> calibration -> geometry (pure, no rclpy).
 
 :class:`VisionPipeline` is what the vision node, the benchmark and the tests call.
 """
@@ -6,18 +7,18 @@
 from dataclasses import dataclass
 
 import cv2
-import numpy as np
-
 from fmtej_vision.angles import arm_angles, ArmGeometry
 from fmtej_vision.detection import DetectorConfig, MarkerDetector
 from fmtej_vision.errors import FrameRejected, VisionError
+import numpy as np
 
 MARKER_ORDER = ('base', 'elbow', 'tip')
 
 
 @dataclass(frozen=True)
 class Measurement:
-    """A frame's result.
+    """
+    A frame's result.
 
     :param q: (shoulder, elbow) joint angles (rad), wrapped to (-pi, pi].
     :param theta: absolute link angles (theta_1, theta_2) (rad).
@@ -36,7 +37,8 @@ class Measurement:
 
 
 class VisionPipeline:
-    """Marker detection, pixel -> plane mapping and the angle solution of one frame.
+    """
+    Marker detection, pixel -> plane mapping and the angle solution of one frame.
 
     :param calibration: :class:`fmtej_vision.calibration.Calibration`.
     :param geometry: :class:`fmtej_vision.angles.ArmGeometry`.
@@ -72,7 +74,8 @@ class VisionPipeline:
                                 'size')
 
     def measure(self, image: np.ndarray) -> Measurement:
-        """:class:`Measurement` of a BGR frame (H, W, 3) uint8.
+        """
+        :class:`Measurement` of a BGR frame (H, W, 3) uint8.
 
         :raises FrameRejected: wrong size, a marker missing or doubled, or inconsistent
             geometry; ``reason`` says which.
@@ -101,8 +104,12 @@ class VisionPipeline:
 
 def annotate(image: np.ndarray, measurement: Measurement | None = None,
              message: str = '') -> np.ndarray:
-    """A copy of the frame (BGR, or mono8 made BGR) with the detections drawn: a cross per
-    marker, the links, the angles in degrees, or the rejection message in red."""
+    """
+    Return a copy of the frame (BGR, or mono8 made BGR) with the detections drawn.
+
+    Drawn are a cross per marker, the links, the angles in degrees, or the rejection message
+    in red.
+    """
     out = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR) if image.ndim == 2 else image.copy()
     if measurement is not None:
         pts = np.rint(measurement.pixels * 16).astype(int)

@@ -1,4 +1,5 @@
-"""Vision node: camera images -> the elbow angle (and a shoulder cross-check), issue #5.
+"""
+Vision node: camera images -> the elbow angle (and a shoulder cross-check), issue #5.
 
 Subscribes ``camera/image_raw`` (sensor_msgs/Image, bgr8 or rgb8; mono8 frames are refused
 with a diagnostic: the markers are told apart by colour) and, with ``use_camera_info``,
@@ -25,14 +26,6 @@ import math
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Pose, PoseArray
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
-from rclpy.node import Node
-from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
-from rclpy.time import Time
-from sensor_msgs.msg import CameraInfo, Image, JointState
-
 from fmtej_controller.node_runner import run_node
 from fmtej_vision.angles import ArmGeometry, RateEstimator
 from fmtej_vision.calibration import calibration_from_parameters
@@ -40,6 +33,13 @@ from fmtej_vision.detection import DetectorConfig, MarkerSpec
 from fmtej_vision.errors import FrameRejected, VisionError
 from fmtej_vision.image import array_to_fields, image_to_array
 from fmtej_vision.pipeline import annotate, VisionPipeline
+from geometry_msgs.msg import Pose, PoseArray
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
+from rclpy.time import Time
+from sensor_msgs.msg import CameraInfo, Image, JointState
 
 # The rig's simulated camera (fmtej_sim.camera preset 'rig'): 1.5 m over the base, fx = 430 px.
 RIG_HOMOGRAPHY = [1.5 / 430.0, 0.0, -319.5 * 1.5 / 430.0,
@@ -76,7 +76,7 @@ class VisionNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('fmtej_vision', **kwargs)
-        ro = dict(read_only=True)
+        ro = {'read_only': True}
         dp = self.declare_parameter
         dp('link_lengths_m', [0.4, 0.4], ParameterDescriptor(
             description='link lengths the markers must show (m)', **ro))
@@ -120,7 +120,7 @@ class VisionNode(Node):
         dp('elbow_joint_name', 'elbow', ParameterDescriptor(
             description='JointState name of the elbow', **ro))
         dp('shoulder_joint_name', 'shoulder_vision', ParameterDescriptor(
-            description='JointState name of the camera-measured shoulder (not the encoder\'s '
+            description="JointState name of the camera-measured shoulder (not the encoder's "
                         '"shoulder")', **ro))
         dp('frame_id', 'fmtej_base', ParameterDescriptor(
             description='frame of vision/link_poses: the work plane, the arm base frame', **ro))
@@ -186,8 +186,8 @@ class VisionNode(Node):
         if len(hues) != 3:
             raise VisionError(f'marker_hues needs 3 hues (base, elbow, tip), got {len(hues)}')
         detector = DetectorConfig(
-            markers=tuple(MarkerSpec(n, float(h)) for n, h in zip(('base', 'elbow', 'tip'),
-                                                                   hues)),
+            markers=tuple(MarkerSpec(n, float(h))
+                          for n, h in zip(('base', 'elbow', 'tip'), hues)),
             coarse_step=int(value('coarse_step')),
             **{name: float(value(name)) for name, *_ in DETECTOR})
         geometry = ArmGeometry(lengths=tuple(value('link_lengths_m')),

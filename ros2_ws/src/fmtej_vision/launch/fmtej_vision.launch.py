@@ -1,4 +1,5 @@
-"""Launch file of fmtej_vision: the vision node with the package's parameter file.
+"""
+Launch file of fmtej_vision: the vision node with the package's parameter file.
 
 On a ROS 2 Jazzy install (the rig, the Docker image):
 
