@@ -116,3 +116,63 @@ def test_video_file_frames_arrive_in_order_with_their_camera_info(tmp_path):
     stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in images]
     assert all(b > a for a, b in zip(stamps, stamps[1:]))
     assert infos and list(infos[-1].k) == fields['k'] and list(infos[-1].d) == fields['d']
+
+
+def test_set_camera_info_stores_the_calibration_and_publishes_it(tmp_path):
+    """camera_calibration's commit: the camera node's camera/set_camera_info checks the size
+    against its frames, writes camera_info_file and publishes the new calibration."""
+    from sensor_msgs.srv import SetCameraInfo
+    video = write_video(tmp_path / 'arm.avi')
+    info_file = tmp_path / 'cam.yaml'
+    context = Context()
+    rclpy.init(context=context)
+    probe = rclpy.create_node('probe', context=context)
+    infos = []
+    qos = QoSProfile(depth=100, reliability=qos_profile_sensor_data.reliability)
+    probe.create_subscription(CameraInfo, 'camera/camera_info', infos.append, qos)
+    client = probe.create_client(SetCameraInfo, 'camera/set_camera_info')
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(probe)
+    node = None
+
+    def call(info):
+        future = client.call_async(SetCameraInfo.Request(camera_info=info))
+        deadline = time.monotonic() + 10.0
+        while not future.done():
+            assert time.monotonic() < deadline, 'no answer from set_camera_info'
+            executor.spin_once(timeout_sec=0.05)
+        return future.result()
+
+    try:
+        node = CameraNode(context=context, parameter_overrides=[
+            Parameter('source', value=str(video)), Parameter('loop', value=True),
+            Parameter('camera_info_file', value=str(info_file))])
+        executor.add_node(node)
+        deadline = time.monotonic() + 10.0
+        while (node._size is None or not client.service_is_ready()) \
+                and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        good = CameraInfo(width=W, height=H, distortion_model='plumb_bob',
+                          d=[0.05, 0.0, 0.0, 0.0, 0.0],
+                          k=[150.0, 0, 80, 0, 151.0, 60, 0, 0, 1],
+                          r=[1.0, 0, 0, 0, 1, 0, 0, 0, 1],
+                          p=[150.0, 0, 80, 0, 0, 151.0, 60, 0, 0, 0, 1, 0])
+        wrong = CameraInfo(width=640, height=480, distortion_model='plumb_bob', d=good.d,
+                           k=good.k, r=good.r, p=good.p)
+        refused = call(wrong)
+        assert not refused.success and '640x480' in refused.status_message
+        assert not info_file.exists()
+        stored = call(good)
+        assert stored.success and str(info_file) in stored.status_message
+        assert load_camera_info(info_file)['k'] == list(good.k)
+        infos.clear()
+        deadline = time.monotonic() + 10.0
+        while not infos and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        probe.destroy_node()
+        rclpy.try_shutdown(context=context)
+    assert infos and list(infos[-1].k) == list(good.k) and list(infos[-1].d) == list(good.d)

@@ -14,11 +14,14 @@ The file (``camera_calibration_parsers``' YAML)::
 
 :func:`load_camera_info` returns the fields of a sensor_msgs/CameraInfo (``width``,
 ``height``, ``distortion_model``, ``d``, ``k``, ``r``, ``p``) as plain lists, and
-:func:`dump_camera_info` writes them back; no rclpy.
+:func:`dump_camera_info` writes them back (atomically); :func:`check_camera_info` checks
+fields that came from elsewhere (the camera node's ``set_camera_info`` service, which
+camera_calibration calls to commit a calibration); no rclpy.
 """
 
 from collections.abc import Mapping
 import math
+import os
 from pathlib import Path
 from typing import Any
 
@@ -69,6 +72,36 @@ def load_camera_info(path: str | Path) -> dict[str, Any]:
     return fields
 
 
+def check_camera_info(fields: Mapping[str, Any], width: int | None = None,
+                      height: int | None = None) -> dict[str, Any]:
+    """
+    Check CameraInfo ``fields`` and return them as plain lists.
+
+    ``width`` and ``height``, when given, are the frames' own: a calibration of another image
+    size is refused.
+
+    :raises CalibrationError: saying what is wrong.
+    """
+    out: dict[str, Any] = {'width': int(fields['width']), 'height': int(fields['height']),
+                           'distortion_model': str(fields['distortion_model'])}
+    if out['width'] <= 0 or out['height'] <= 0:
+        raise CalibrationError(f'image size {out["width"]}x{out["height"]} is not positive')
+    if width is not None and (out['width'], out['height']) != (width, height):
+        raise CalibrationError(f'the calibration is for {out["width"]}x{out["height"]} '
+                               f'images, the camera gives {width}x{height}')
+    for name, count in (('k', 9), ('r', 9), ('p', 12), ('d', None)):
+        values = [float(v) for v in fields[name]]
+        if count is not None and len(values) != count:
+            raise CalibrationError(f'{name} needs {count} values, got {len(values)}')
+        if not all(math.isfinite(v) for v in values):
+            raise CalibrationError(f'{name} has a value that is not finite')
+        out[name] = values
+    if not (out['k'][0] > 0.0 and out['k'][4] > 0.0):
+        raise CalibrationError(f'the focal lengths fx, fy must be > 0, got {out["k"][0]}, '
+                               f'{out["k"][4]}')
+    return out
+
+
 def dump_camera_info(fields: Mapping[str, Any], path: str | Path,
                      camera_name: str = 'fmtej_camera') -> str | Path:
     """Write CameraInfo ``fields`` (as :func:`load_camera_info` returns) to ``path``."""
@@ -80,6 +113,9 @@ def dump_camera_info(fields: Mapping[str, Any], path: str | Path,
             doc['distortion_coefficients'] = {'rows': 1, 'cols': len(fields['d']),
                                               'data': [float(v) for v in fields['d']]}
         doc[key] = {'rows': rows, 'cols': cols, 'data': [float(v) for v in fields[name]]}
-    with open(path, 'w') as handle:
+    # Atomically: a crash while writing leaves the old calibration, not half of a new one.
+    tmp = Path(str(path) + '.tmp')
+    with open(tmp, 'w') as handle:
         yaml.safe_dump(doc, handle, sort_keys=False)
+    os.replace(tmp, path)
     return path

@@ -8,12 +8,20 @@ drivers use; fmtej_vision.camera_info), on sensor-data QoS unless ``reliable`` i
 A video file plays at ``fps`` (its own rate when 0), looping when ``loop`` is true.
 ``usb_cam`` or ``v4l2_camera`` publish the same topics and can be used instead.
 
+``camera/set_camera_info`` (sensor_msgs/SetCameraInfo, camera_info_manager's service, which
+camera_calibration's Commit button calls) checks the calibration against the frames' size,
+writes it to ``camera_info_file`` (atomically; with no file,
+``$ROS_HOME/camera_info/<camera_name>.yaml`` as camera_info_manager does, ROS_HOME defaulting
+to ~/.ros) and publishes it with every frame from then on.
+
 Parameters: ``source`` (``/dev/video0``, a device index ``0``, or a video file), ``width``,
 ``height``, ``fps`` (asked of a device; 0 keeps its default), ``exposure`` (the device's
 CAP_PROP_EXPOSURE value; -1 leaves auto exposure), ``camera_info_file``, ``frame_id``,
-``loop``, ``reliable``. A source that does not open ends the node with its reason.
+``loop``, ``reliable``, ``camera_name``. A source that does not open ends the node with its
+reason.
 """
 
+import os
 from pathlib import Path
 import threading
 import time
@@ -21,11 +29,13 @@ import time
 import cv2
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from fmtej_controller.node_runner import run_node
-from fmtej_vision.camera_info import load_camera_info
+from fmtej_vision.camera_info import check_camera_info, dump_camera_info, load_camera_info
+from fmtej_vision.errors import CalibrationError
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image
+from sensor_msgs.srv import SetCameraInfo
 
 
 class CameraSourceError(ValueError):
@@ -70,7 +80,8 @@ class CameraNode(Node):
                 ('camera_info_file', '', 'camera-info YAML (ROS format); empty: none'),
                 ('frame_id', 'camera', 'header.frame_id of the frames'),
                 ('loop', True, 'play a video file again from the start at its end'),
-                ('reliable', False, 'publish reliably (depth 2) instead of sensor-data QoS')):
+                ('reliable', False, 'publish reliably (depth 2) instead of sensor-data QoS'),
+                ('camera_name', 'fmtej_camera', "the camera-info file's camera_name")):
             self.declare_parameter(name, default, ParameterDescriptor(description=text, **ro))
         gp = self.get_parameter
         self._source = gp('source').value
@@ -80,8 +91,12 @@ class CameraNode(Node):
         fps = gp('fps').value or self._capture.get(cv2.CAP_PROP_FPS) or 30.0
         self._period = 1.0 / fps
         self._info = None
-        if gp('camera_info_file').value:
-            self._info = CameraInfo(**load_camera_info(gp('camera_info_file').value))
+        info_file = gp('camera_info_file').value
+        if info_file and Path(info_file).exists():
+            self._info = CameraInfo(**load_camera_info(info_file))
+        elif info_file:
+            self.get_logger().warn(f'no camera info in {info_file} yet: frames go out without '
+                                   'one until camera/set_camera_info stores a calibration')
         self._frame_id = gp('frame_id').value
         self._loop = bool(gp('loop').value)
         qos = (QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE)
@@ -95,6 +110,8 @@ class CameraNode(Node):
         self._stop = threading.Event()
         self._reader = threading.Thread(target=self._read_frames, daemon=True)
         self._reader.start()
+        self._size = None                          # (width, height) of the frames, once seen
+        self.create_service(SetCameraInfo, 'camera/set_camera_info', self._on_set_camera_info)
         self.create_timer(1.0, self._publish_diagnostics)
         self.get_logger().info(f'camera {self._source}: {fps:g} fps'
                                + ('' if self._info is None else ', with camera info'))
@@ -126,12 +143,43 @@ class CameraNode(Node):
                     is_bigendian=0, step=frame.shape[1] * 3, data=frame.tobytes())
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.header.frame_id = self._frame_id
+        self._size = (msg.width, msg.height)
         self._image_pub.publish(msg)
-        if self._info is not None:
-            self._info.header = msg.header
-            self._info_pub.publish(self._info)
+        info = self._info
+        if info is not None:
+            info.header = msg.header
+            self._info_pub.publish(info)
         self._frames += 1
         self._status = 'streaming'
+
+    def _info_path(self):
+        path = self.get_parameter('camera_info_file').value
+        if path:
+            return Path(path)
+        ros_home = os.environ.get('ROS_HOME') or os.path.join(os.path.expanduser('~'), '.ros')
+        return Path(ros_home) / 'camera_info' / f'{self.get_parameter("camera_name").value}.yaml'
+
+    def _on_set_camera_info(self, request, response):
+        """Store and use a calibration (camera_calibration's commit)."""
+        info = request.camera_info
+        size = self._size or (None, None)
+        path = self._info_path()
+        try:
+            fields = check_camera_info(
+                {'width': info.width, 'height': info.height,
+                 'distortion_model': info.distortion_model, 'd': list(info.d),
+                 'k': list(info.k), 'r': list(info.r), 'p': list(info.p)}, *size)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            dump_camera_info(fields, path, self.get_parameter('camera_name').value)
+        except (CalibrationError, OSError) as exc:
+            response.success, response.status_message = False, f'not stored: {exc}'
+            self.get_logger().error(f'set_camera_info refused: {exc}')
+            return response
+        self._info = CameraInfo(**fields)     # the reader thread publishes it from now on
+        response.success = True
+        response.status_message = f'stored in {path}'
+        self.get_logger().info(f'camera calibration stored in {path}')
+        return response
 
     def _publish_diagnostics(self):
         status = DiagnosticStatus(
