@@ -455,3 +455,49 @@ def test_what_happens_when_a_process_dies(tmp_path):
         probe.close()
         for proc in procs.values():
             stop_process(proc)
+
+
+def test_a_stall_of_the_line_does_not_let_the_arm_run_away(tmp_path):
+    """Issue #15: a stall of the serial line (0.3 s: one reply timeout and a half) injected in
+    the start's saturation (the worst moment: 0.5 N m on the motor). The MCDC holds its last output while no byte gets through
+    (nothing can reach it); the drive notices the late answer (its retry), commands zero at once
+    and counts the stall, and the loop recovers: the arm swings, but not away, and
+    settles (within 2 mm in the last 2 s of 16 s)."""
+    from std_srvs.srv import Trigger
+    procs = {}
+    probe = Probe()
+    try:
+        _start_hil(str(tmp_path / 'mcdc'), probe, procs)
+        probe.spin_until(lambda: len(probe.series['ref']) > 30, 30.0, procs,
+                         'the first 0.3 s of the loop')
+        inject = probe.node.create_client(Trigger, 'rig_emulator/inject_stall')
+        answer = probe.call(inject, Trigger.Request(), procs)
+        assert answer is not None and answer.success, answer
+        stalled_at = time.monotonic()
+        probe.spin_until(lambda: bool(probe.series['ref']) and probe.series['ref'][-1][0]
+                         - probe.series['ref'][0][0] >= 16.0, 120.0, procs, '16 s of reference')
+        drive = probe.status.get('fmtej_drive', [])
+    finally:
+        probe.close()
+        logs = ''.join(f'--- {n}\n{stop_process(p)}' for n, p in procs.items())
+    stalls = max([int(_values(s).get('stalls', 0)) for s in drive] or [0])
+    assert stalls >= 1, f'the drive saw no stall\n{logs[-3000:]}'
+    ref = dict(probe.series['ref'])
+    errors = np.array([(t, ref[t] - y) for t, y in probe.series['ee'] if t in ref])
+    start_error = abs(errors[0, 1])
+    worst = float(np.max(np.abs(errors[:, 1])))
+    final, _ = _steady_state_error(probe.series)
+    # The measured torque the drive reports: zero right after the stall was noticed.
+    after = [(t - stalled_at, e) for t, e in probe.series['effort'] if t > stalled_at]
+    print(f'stall: {stalls} counted; start error {start_error * 1e3:.1f} mm, worst '
+          f'{worst * 1e3:.1f} mm, last 2 s {final * 1e3:.3f} mm; effort in the 1.5 s after '
+          f'the injection: {[round(e, 3) for t, e in after if t < 1.5][:80]}')
+    # No run-away: the issue's stalls (before the serial thread) swung the arm 517-535 mm off,
+    # and no law recovered the task from there; here the loop recovers. The MCDC's output is
+    # held while the line is stalled (no byte reaches it), and a busy machine stalls the
+    # processes on top of that, so how far the arm swings meanwhile varies: 64-377 mm in six
+    # runs beside other work (the note of this session).
+    assert worst < 0.45, (worst, start_error)
+    assert final < 2e-3, final
+    # The drive commanded zero as soon as the late answer came (its log says so).
+    assert 'zero output now' in logs, logs[-3000:]

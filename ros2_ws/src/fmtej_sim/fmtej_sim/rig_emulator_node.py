@@ -28,6 +28,7 @@ from rclpy.qos import (DurabilityPolicy, qos_profile_sensor_data, QoSProfile,
                        ReliabilityPolicy)
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
+from std_srvs.srv import Trigger
 
 from fmtej_controller.controller_settings import JOINT_NAMES
 from fmtej_controller.node_runner import diagnostics_message, run_node
@@ -116,6 +117,14 @@ class RigEmulatorNode(Node):
         self.create_timer(0.1, self._check_plant, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', reliable)
         self.create_timer(1.0, self._publish_diagnostics)
+        # A stall of the line on request (tests/test_hil.py): the next request's answer waits
+        # stall_s, and those behind it with it.
+        # 0.3 s: longer than one reply timeout of the HIL drive (0.2 s), shorter than two, so
+        # the drive's retry gets the late answer (a longer stall is a fault: ErrorProcessing).
+        self.declare_parameter('stall_s', 0.3, ParameterDescriptor(
+            description='how long rig_emulator/inject_stall holds the next answer (s)',
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=10.0)]))
+        self.create_service(Trigger, 'rig_emulator/inject_stall', self._on_inject_stall)
         self.get_logger().info(f'emulated drive on {self._emulator.path} (pty '
                                f'{self._emulator.slave_name}) at {gp("baud").value} baud; '
                                f'joint_offset_rad:={self._rig.joint_offset!r}')
@@ -163,6 +172,15 @@ class RigEmulatorNode(Node):
              'steps': self._pace.steps,
              **self._pace.diagnostics(),
              **delay_summary(self._drive.actuation.take())}))
+
+    def _on_inject_stall(self, request, response):
+        del request
+        self._emulator.stall_s = float(self.get_parameter('stall_s').value)
+        self._emulator.inject('stall')
+        response.success = True
+        response.message = f'the next answer waits {self._emulator.stall_s:g} s'
+        self.get_logger().warn(f'injected a line stall: {response.message}')
+        return response
 
     def destroy_node(self):
         self._running = False
