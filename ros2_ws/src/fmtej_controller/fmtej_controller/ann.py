@@ -1,4 +1,5 @@
-"""Adaptive RBF neural-network task-space controller, the paper's section-5 baseline.
+"""
+Adaptive RBF neural-network task-space controller, the paper's section-5 baseline.
 
 Naghibi et al. (2017) compare the fuzzy MTEJ with an adaptive neural network controller "based
 on" Ge, Hang and Woon (1997), "Adaptive neural network control of robot manipulators in task
@@ -47,14 +48,13 @@ from dataclasses import dataclass, replace
 import math
 from typing import Any
 
-import numpy as np
-import numpy.typing as npt
-
 from fmtej_controller.arm import PlanarArm
 from fmtej_controller.laws import (actuate, check_transpose_arm, ControlConfigError,
                                    ControlOutput, INTERNAL_NAMES, low_pass_coefficient,
-                                   MeasurementError, measure_task, Reference, task_error)
+                                   measure_task, MeasurementError, Reference, task_error)
 from fmtej_controller.parameters import described
+import numpy as np
+import numpy.typing as npt
 
 _NAN_INTERNALS = tuple(name for name in INTERNAL_NAMES
                        if name not in ('e', 'de', 'tau_hat', 'ja_eff'))
@@ -62,7 +62,8 @@ _NAN_INTERNALS = tuple(name for name in INTERNAL_NAMES
 
 @dataclass(frozen=True)
 class AnnConfig:
-    """Constants of the adaptive neural controller. Units: task in m, torques in N m, time s.
+    """
+    Constants of the adaptive neural controller. Units: task in m, torques in N m, time s.
 
     Defaults are the paper's section-5 values where it gives one.
 
@@ -121,10 +122,11 @@ class AnnConfig:
         if isinstance(self.nodes, bool) or not isinstance(self.nodes, int) or self.nodes < 2:
             raise ControlConfigError(f'nodes must be an integer >= 2 (paper: 256), '
                                      f'got {self.nodes!r}')
-        numbers = dict(centre_low=self.centre_low, centre_high=self.centre_high,
-                       width=self.width, lam=self.lam, chi=self.chi, gamma=self.gamma,
-                       q_rate=self.q_rate, n_rate=self.n_rate,
-                       filter_cutoff_hz=self.filter_cutoff_hz, ja_min=self.ja_min, dt=self.dt)
+        numbers = {'centre_low': self.centre_low, 'centre_high': self.centre_high,
+                   'width': self.width, 'lam': self.lam, 'chi': self.chi, 'gamma': self.gamma,
+                   'q_rate': self.q_rate, 'n_rate': self.n_rate,
+                   'filter_cutoff_hz': self.filter_cutoff_hz, 'ja_min': self.ja_min,
+                   'dt': self.dt}
         for name, value in numbers.items():
             if not _finite(value):
                 raise ControlConfigError(f'{name} must be a finite number, got {value!r}')
@@ -165,7 +167,11 @@ def _finite(value):
 
 
 def ann_config(**overrides: Any) -> AnnConfig:
-    """The paper's section-5 configuration of the neural controller, with field overrides."""
+    """
+    Return the paper's section-5 configuration of the neural controller.
+
+    With field overrides.
+    """
     return AnnConfig(**overrides)
 
 
@@ -174,7 +180,8 @@ def ann_config(**overrides: Any) -> AnnConfig:
 def rbf_centres(dim: int, nodes: int, low: float, high: float, layout: str,
                 seed: int | Sequence[int] | np.random.SeedSequence | np.random.BitGenerator
                 | np.random.Generator | None) -> np.ndarray:
-    """Centres of one network: (nodes, dim) array in [low, high]^dim, each dimension spanning it.
+    """
+    Centres of one network: (nodes, dim) array in [low, high]^dim, each dimension spanning it.
 
     :param layout: ``'grid'`` (a full grid if ``nodes = k^dim``, else as ``'random'``) or
         ``'random'`` (a Latin hypercube: the ``nodes`` levels of ``linspace(low, high)`` in
@@ -192,7 +199,8 @@ def rbf_centres(dim: int, nodes: int, low: float, high: float, layout: str,
 
 
 def gaussian_features(z: npt.ArrayLike, centres: npt.ArrayLike, width: float) -> np.ndarray:
-    """Gaussian basis ``exp(-|z - c_i|^2 / width^2)`` of each centre (the xi, eta, zeta of 37).
+    """
+    Gaussian basis ``exp(-|z - c_i|^2 / width^2)`` of each centre (the xi, eta, zeta of 37).
 
     :param z: scaled input, shape (d,); ``centres`` shape (nodes, d); ``width`` > 0.
     :returns: shape (nodes,), each in (0, 1].
@@ -202,7 +210,8 @@ def gaussian_features(z: npt.ArrayLike, centres: npt.ArrayLike, width: float) ->
 
 
 class FeatureMap:
-    """The three networks' bases at once: ``exp(P u)`` with ``u = (s, s*s, 1)``.
+    """
+    The three networks' bases at once: ``exp(P u)`` with ``u = (s, s*s, 1)``.
 
     ``s = (q, q', tau)`` is the raw measurement (2n + a values, rad, rad/s, N m). Each network
     k sees the scaled inputs ``z_k = sigma_k * s[sel_k]``, and ``|z_k - c|^2 / width^2`` is
@@ -245,7 +254,8 @@ class FeatureMap:
 
 
 class AdaptiveNeuralController:
-    """The section-5 adaptive RBF controller (eqs. 33-38) behind the paper laws' interface.
+    """
+    The section-5 adaptive RBF controller (eqs. 33-38) behind the paper laws' interface.
 
     :meth:`compute` runs the same pipeline as :class:`fmtej_controller.laws.TaskSpaceController`
     (measure the task, effective Jacobian, task force, eq. 6, saturation, filter) with the task
@@ -308,7 +318,7 @@ class AdaptiveNeuralController:
         return 'ann'
 
     def with_config(self, **changes: Any) -> 'AdaptiveNeuralController':
-        """A new controller for the same arm with some configuration fields changed."""
+        """Return a new controller for the same arm with some configuration fields changed."""
         return AdaptiveNeuralController(self.arm, replace(self.config, **changes))
 
     def reset(self) -> None:
@@ -317,9 +327,13 @@ class AdaptiveNeuralController:
         self._filtered = [0.0] * self.arm.a
 
     def network_weights(self) -> tuple[np.ndarray, ...]:
-        """(W_H, W_C, W_tau) views: W_H (nodes, m, m) with W_H[i, l, k] the weight of node i
-        on x_r''_l in task force k; W_C (nodes, m, m) likewise on x_r'_l (matrix form) or
-        (nodes, 1, m) (vector form); W_tau (nodes, 1, m)."""
+        """
+        Return the network weights as (W_H, W_C, W_tau) views.
+
+        W_H (nodes, m, m) with W_H[i, l, k] the weight of node i on x_r''_l in task force k; W_C
+        (nodes, m, m) likewise on x_r'_l (matrix form) or (nodes, 1, m) (vector form); W_tau
+        (nodes, 1, m).
+        """
         nodes, m = self.config.nodes, self.arm.m
         e = self._edges
         return tuple(self.weights[e[k]:e[k + 1]].reshape(nodes, -1, m) for k in range(3))
@@ -331,14 +345,19 @@ class AdaptiveNeuralController:
 
     def features(self, q: Sequence[float], qd: Sequence[float],
                  tau_prev: Sequence[float]) -> tuple[np.ndarray, ...]:
-        """(xi, eta, zeta) at joint angles q, rates qd (n values) and applied command tau_prev
-        (a values), each shape (nodes,): the basis vectors of eqs. (37, 38)."""
+        """
+        Return the basis vectors (xi, eta, zeta) of eqs. (37, 38).
+
+        (xi, eta, zeta) at joint angles q, rates qd (n values) and applied command tau_prev (a
+        values), each shape (nodes,): the basis vectors of eqs. (37, 38).
+        """
         s = [float(v) for v in list(q) + list(qd) + list(tau_prev)]
         return tuple(f.copy() for f in self._map.split(self._map(s)))
 
     def compute(self, q: Sequence[float], qd: Sequence[float], reference: Reference,
                 dt: float | None = None) -> ControlOutput:
-        """One control step: eqs. (33)-(38), then eq. (6), saturation and filter.
+        """
+        One control step: eqs. (33)-(38), then eq. (6), saturation and filter.
 
         :param q: measured joint angles, n values (rad), active and passive.
         :param qd: measured joint rates, n values (rad/s).
@@ -409,5 +428,9 @@ class AdaptiveNeuralController:
 
 
 def make_ann_controller(arm: PlanarArm, **overrides: Any) -> AdaptiveNeuralController:
-    """An :class:`AdaptiveNeuralController` with the paper's section-5 constants and overrides."""
+    """
+    Return an :class:`AdaptiveNeuralController`.
+
+    It has the paper's section-5 constants and overrides.
+    """
     return AdaptiveNeuralController(arm, ann_config(**overrides))

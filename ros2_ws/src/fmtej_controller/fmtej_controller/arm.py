@@ -1,4 +1,5 @@
-"""Planar serial-chain kinematics and rigid-body dynamics for n revolute links.
+"""
+Planar serial-chain kinematics and rigid-body dynamics for n revolute links.
 
 The arm moves in the x-y plane; joint i turns link i relative to link i-1 and the absolute angle
 of link k is ``theta_k = q_1 + ... + q_k``. Written in absolute angles, the kinetic energy of a
@@ -46,7 +47,8 @@ class ArmConfigError(ValueError):
 
 @dataclass(frozen=True)
 class PlanarArm:
-    """A planar chain of n rigid links joined by revolute joints, some of them unactuated.
+    """
+    A planar chain of n rigid links joined by revolute joints, some of them unactuated.
 
     :param lengths: link lengths l_i (m), joint i to joint i+1 (or the end-effector).
     :param com: distance lc_i from joint i to the centre of mass of link i (m).
@@ -100,7 +102,7 @@ class PlanarArm:
             raise ArmConfigError(f'active joint indices must lie in 0..{n - 1}')
         bad = [c for c in self.task if c not in TASK_COORDINATES]
         if bad or len(set(self.task)) != len(self.task) or not self.task:
-            raise ArmConfigError(f"task must be distinct coordinates from {TASK_COORDINATES}")
+            raise ArmConfigError(f'task must be distinct coordinates from {TASK_COORDINATES}')
         object.__setattr__(self, 'n', n)
         object.__setattr__(self, 'passive', tuple(i for i in range(n) if i not in self.active))
         object.__setattr__(self, 'task_rows', tuple(TASK_COORDINATES.index(c) for c in self.task))
@@ -122,16 +124,16 @@ class PlanarArm:
 
     @property
     def m(self) -> int:
-        """Number of task coordinates."""
+        """Return the number of task coordinates."""
         return len(self.task)
 
     @property
     def a(self) -> int:
-        """Number of actuated joints."""
+        """Return the number of actuated joints."""
         return len(self.active)
 
     def with_changes(self, **changes: Any) -> 'PlanarArm':
-        """A copy with some fields replaced (validated, derived tables and code rebuilt)."""
+        """Return a copy with some fields replaced (validated, derived tables and code rebuilt)."""
         return replace(self, **changes)
 
 
@@ -166,7 +168,8 @@ def _collect(terms):
 
 
 class _Symbolic:
-    """Straight-line expressions of one arm's H(q), C(q, q'), kinematics and eq. (5).
+    """
+    Straight-line expressions of one arm's H(q), C(q, q'), kinematics and eq. (5).
 
     Expressions read the locals ``q{i}``, ``w{i}`` (joint angle and rate); :attr:`prelude`
     defines the intermediate locals they use (absolute angles, cosines, sines).
@@ -262,14 +265,15 @@ def _generate_source(arm):
           for r in range(len(rows)) for c, j in enumerate(act)]
     src.append('    x = (' + ', '.join(sym.pos[row] for row in rows) + ',)')
     src.append('    J = (' + ', '.join(f'J{r}_{i}' for r in range(len(rows))
-                               for i in range(n)) + ',)')
+                                       for i in range(n)) + ',)')
     src.append('    ja = (' + ', '.join(ja) + ',)')
     src += ['    return x, J, ja', '']
     return '\n'.join(src) + '\n'
 
 
 def _generate_motion(arm, stuck):
-    """Source of rk4(x, drive, visc, h) and hold(x, tau) with the joints ``stuck`` held.
+    """
+    Source of rk4(x, drive, visc, h) and hold(x, tau) with the joints ``stuck`` held.
 
     rk4: one Runge-Kutta step of q'' = H^-1 (drive - visc q' - C) over the free joints (the
     stuck ones keep q' = q'' = 0). hold: the friction torque each stuck joint needs to stay at
@@ -308,7 +312,8 @@ def _generate_motion(arm, stuck):
 
 
 def _solver_body(k, symmetric=False):
-    """Unrolled Gaussian elimination on locals a{i}_{j}, b{i} into x{i} (SPD, no pivoting).
+    """
+    Unrolled Gaussian elimination on locals a{i}_{j}, b{i} into x{i} (SPD, no pivoting).
 
     With ``symmetric`` only the upper triangle a{i}_{j}, j >= i, is defined; the lower entries
     are read from it.
@@ -342,7 +347,8 @@ def _generate_solver(k):
 
 
 class _Compiled:
-    """Generated kinematics, dynamics and linear solvers of one arm for one number type.
+    """
+    Generated kinematics, dynamics and linear solvers of one arm for one number type.
 
     The motion functions (RK4 step, holding torques) are generated per set of stuck joints on
     first use: a plant with stiction on s joints needs at most 2^s variants.
@@ -372,7 +378,7 @@ class _Compiled:
 
 
 def _compiled(arm, sample):
-    """The compiled functions of ``arm`` for ``sample``'s type (float or array)."""
+    """Return the compiled functions of ``arm`` for ``sample``'s type (float or array)."""
     return arm._code_float if isinstance(sample, float) else arm._code_array
 
 
@@ -416,7 +422,8 @@ def dynamics_lists(arm: PlanarArm, q: Sequence[JointValue], qd: Sequence[JointVa
 def rk4_lists(arm: PlanarArm, x: Sequence[JointValue], drive: Sequence[JointValue],
               viscous: Sequence[JointValue], h: float, stuck: tuple[int, ...] = ()
               ) -> list[JointValue]:
-    """Hot path: one RK4 step of q'' = H^-1 (drive - viscous q' - C) over h seconds.
+    """
+    Hot path: one RK4 step of q'' = H^-1 (drive - viscous q' - C) over h seconds.
 
     :param x: state [q, q'] (2n values); drive: joint forces held over the step (N m);
         viscous: per-joint viscous coefficients (N m s/rad); stuck: sorted tuple of joints held
@@ -427,7 +434,8 @@ def rk4_lists(arm: PlanarArm, x: Sequence[JointValue], drive: Sequence[JointValu
 
 def holding_torques_lists(arm: PlanarArm, x: Sequence[JointValue], tau: Sequence[JointValue],
                           stuck: tuple[int, ...]) -> tuple[JointValue, ...]:
-    """Hot path: friction torque each joint of ``stuck`` needs to stay at rest (N m).
+    """
+    Hot path: friction torque each joint of ``stuck`` needs to stay at rest (N m).
 
     Row s of eq. (1) with q''_s = 0: ``sum_j H_sj q''_j + C_s - tau_s``, where the free
     joints accelerate under the joint forces ``tau`` (n values, their friction included).
@@ -438,7 +446,8 @@ def holding_torques_lists(arm: PlanarArm, x: Sequence[JointValue], tau: Sequence
 def task_terms_lists(arm: PlanarArm, q: Sequence[JointValue]
                      ) -> tuple[tuple[JointValue, ...], tuple[JointValue, ...],
                                 tuple[JointValue, ...]]:
-    """Hot path: (x task m, J flat m*n row-major, Ja~ flat m*a row-major) at joint angles q.
+    """
+    Hot path: (x task m, J flat m*n row-major, Ja~ flat m*a row-major) at joint angles q.
 
     Ja~ is the model-based effective Jacobian of eq. (5), generated per arm by
     :func:`_generate_source`; :func:`fmtej_controller.effective.effective_terms_lists` is the

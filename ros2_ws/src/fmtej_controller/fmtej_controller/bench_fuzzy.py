@@ -1,4 +1,5 @@
-"""Benchmark: fast fuzzy gain tuner against scikit-fuzzy's ControlSystemSimulation.compute().
+"""
+Benchmark: fast fuzzy gain tuner against scikit-fuzzy's ControlSystemSimulation.compute().
 
 Console script ``fmtej-bench-fuzzy``. Both evaluate the same seeded random inputs (e in m, e' in
 m/s, e'' in m/s^2), drawn log-uniformly in magnitude from well inside the smallest breakpoint to
@@ -18,7 +19,8 @@ from fmtej_controller.fuzzy import FuzzyGainTuner, FuzzyParams
 
 
 def random_inputs(params: FuzzyParams, count: int, seed: int) -> list[tuple[float, float, float]]:
-    """``count`` seeded (e, de, dde) triples covering all membership regions of ``params``.
+    """
+    ``count`` seeded (e, de, dde) triples covering all membership regions of ``params``.
 
     Each magnitude is log-uniform between 0.1 x the inner and 3 x the outer breakpoint, with a
     random sign; one input in 20 is exactly 0 (a breakpoint of the D1 and D2 symmetries).

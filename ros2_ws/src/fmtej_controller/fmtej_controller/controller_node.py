@@ -1,4 +1,5 @@
-"""Controller node: the paper's control laws on the rig's loop (issues #4, #12, #13).
+"""
+Controller node: the paper's control laws on the rig's loop (issues #4, #12, #13).
 
 A thin adapter over :mod:`fmtej_controller.supervisor` (the reference, the hold, refusal and
 watchdog rules), :mod:`fmtej_controller.sampling` (when the law steps and on what) and the
@@ -28,16 +29,6 @@ import math
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from fmtej_interfaces.msg import ControllerState
-from geometry_msgs.msg import PointStamped
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
-from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, Int64MultiArray
-from std_srvs.srv import SetBool, Trigger
-
 from fmtej_controller.arm import PlanarArm
 from fmtej_controller.controller_settings import (check_settings, controller_state_fields,
                                                   law_config, NodeSettings, refusal,
@@ -54,11 +45,24 @@ from fmtej_controller.sampling import (input_report, InputGuard, ns_to_time,
 from fmtej_controller.supervisor import (LockstepTicks, ReferenceSource, Supervisor,
                                          TimingStats)
 from fmtej_controller.trajectories import PAPER_TRAJECTORIES
+from fmtej_interfaces.msg import ControllerState
+from geometry_msgs.msg import PointStamped
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, Int64MultiArray
+from std_srvs.srv import SetBool, Trigger
 
 
 class ControllerNode(Node):
-    """The fuzzy MTEJ (or any controller of :data:`fmtej_controller.registry.CONTROLLER_NAMES`)
-    as a ROS 2 node."""
+    """
+    The fuzzy MTEJ as a ROS 2 node.
+
+    The fuzzy MTEJ (or any controller of :data:`fmtej_controller.registry.CONTROLLER_NAMES`) as a
+    ROS 2 node.
+    """
 
     def __init__(self, **kwargs):
         super().__init__('fmtej_controller', **kwargs)
@@ -196,9 +200,13 @@ class ControllerNode(Node):
     # --- measurements and services ---------------------------------------------------------
 
     def _now(self):
-        """Node time (s): the ROS clock (sim time) through integer ns, or the system clock
-        read directly in real time (what the ROS system clock reads, at a tenth of its cost:
-        this runs several times a step at 1 kHz)."""
+        """
+        Return the node time (s).
+
+        The ROS clock (sim time) through integer ns, or the system clock read directly in real time
+        (what the ROS system clock reads, at a tenth of its cost: this runs several times a step at
+        1 kHz).
+        """
         if self._sim_clock:
             return ns_to_time(self.get_clock().now().nanoseconds)
         return ns_to_time(time.time_ns())
@@ -209,8 +217,12 @@ class ControllerNode(Node):
             self._answer_tick()
 
     def _on_tick(self, msg):
-        """The plant's lockstep tick: [its number, its time, the stamps of the newest shoulder
-        and elbow samples it has delivered (ns)]; answered once those samples are here."""
+        """
+        Handle the plant's lockstep tick.
+
+        The tick: [its number, its time, the stamps of the newest shoulder and elbow samples it has
+        delivered (ns)]; answered once those samples are here.
+        """
         warning = self._ticks.offer(msg.data)
         if warning is not None:
             self.get_logger().warn(warning, throttle_duration_sec=1.0)
@@ -218,8 +230,12 @@ class ControllerNode(Node):
         self._answer_tick()
 
     def _answer_tick(self):
-        """Step on the pending tick if every sample it announces has come (and, at the start,
-        every reader of fmtej/state is matched; the watchdog timer retries that)."""
+        """
+        Step on the pending tick if every sample it announces has come.
+
+        And, at the start, if every reader of fmtej/state is matched; the watchdog timer retries
+        that.
+        """
         if self._ticks.pending is None:
             return
         if self._state_readers > 0:
@@ -245,7 +261,7 @@ class ControllerNode(Node):
             self._store(msg)
 
     def _on_setpoint(self, msg):
-        """A new target y (m): the reference moves there from where it is now."""
+        """Take a new target y (m): the reference moves there from where it is now."""
         try:
             line = self._sup.reference.set_target(msg.point.y, self._now(),
                                                   self.get_parameter('setpoint_rate').value)
@@ -278,16 +294,24 @@ class ControllerNode(Node):
         self._sent = float(tau[0])
 
     def _step(self):
-        """The control timer (not in lockstep): the trigger, or with ``trigger: sample`` the
-        supervisor that notices missing and stale samples."""
+        """
+        Run the control timer (not in lockstep).
+
+        The trigger, or with ``trigger: sample`` the supervisor that notices missing and stale
+        samples.
+        """
         self._control(self._now(), supervising=self._on_sample)
 
     def _control(self, now, answer=None, supervising=False):
-        """One control tick at node time ``now`` (s): a law step on a fresh sample, a hold, or
-        nothing (:meth:`fmtej_controller.supervisor.Supervisor.tick`). ``answer``: in
-        lockstep, (tick number, the newest shoulder stamp in ns) of the tick the plant waits
-        on; it is answered on fmtej/state whatever the tick did. ``supervising``: a
-        supervisor's tick, not counted in the timing figures."""
+        """
+        Run one control tick at node time ``now`` (s).
+
+        A law step on a fresh sample, a hold, or nothing
+        (:meth:`fmtej_controller.supervisor.Supervisor.tick`). ``answer``: in lockstep, (tick
+        number, the newest shoulder stamp in ns) of the tick the plant waits on; it is answered on
+        fmtej/state whatever the tick did. ``supervising``: a supervisor's tick, not counted in the
+        timing figures.
+        """
         self._steps += 1
         if not supervising:
             self._timing.tick(now)
@@ -307,7 +331,7 @@ class ControllerNode(Node):
                                 self._sent is not None, number, None)
 
     def _send(self, result):
-        """The command of a tick's result: the law's, or a hold's or a refusal's zero."""
+        """Return the command of a tick's result: the law's, or a hold's or a refusal's zero."""
         if result.zero:
             self._publish_command([0.0])
             if result.refused:
@@ -324,14 +348,17 @@ class ControllerNode(Node):
         self._timing.latency(sent - shoulder[3], sent - elbow[3], shoulder[2] - shoulder[3])
 
     def _publish_state(self, stamp_ns, tau, y_des, y, now, commanded, tick, internals):
-        """fmtej/state: the step's command, reference, end-effector and internals, stamped with
-        the shoulder sample the step answers (so that bags join on stamps); the same row on
-        fmtej/controller_state, in the named fields of fmtej_interfaces/ControllerState
-        (only while somebody reads that, lockstep or not). Each is looked up at every step
-        while nobody reads it. Not serialised
-        while nobody reads it (looked up at every step while nobody does, so a recorder that
-        joins misses nothing, and every 200 steps while somebody does; always published in
-        lockstep)."""
+        """
+        Publish the step's state on fmtej/state and fmtej/controller_state.
+
+        fmtej/state: the step's command, reference, end-effector and internals, stamped with the
+        shoulder sample the step answers (so that bags join on stamps); the same row on
+        fmtej/controller_state, in the named fields of fmtej_interfaces/ControllerState (only while
+        somebody reads that, lockstep or not). Each is looked up at every step while nobody reads
+        it. Not serialised while nobody reads it (looked up at every step while nobody does, so a
+        recorder that joins misses nothing, and every 200 steps while somebody does; always
+        published in lockstep).
+        """
         self._state_check -= 1
         if self._state_check <= 0 or not (self._state_read and self._named_read):
             self._state_check = 200
@@ -354,9 +381,12 @@ class ControllerNode(Node):
             self._named_pub.publish(named)
 
     def _check_watchdog(self):
-        """Zero torque, and say why, when no measurement came for watchdog_timeout_s of wall
-        time (:meth:`fmtej_controller.supervisor.Supervisor.watchdog`). In lockstep it also
-        retries a tick held back by ``wait_for_state_subscribers``."""
+        """
+        Zero torque, and say why, when no measurement came for watchdog_timeout_s of wall time.
+
+        The check is :meth:`fmtej_controller.supervisor.Supervisor.watchdog`. In lockstep it also
+        retries a tick held back by ``wait_for_state_subscribers``.
+        """
         self._answer_tick()
         result = self._sup.watchdog(self.get_parameter('watchdog_timeout_s').value)
         if result is not None:

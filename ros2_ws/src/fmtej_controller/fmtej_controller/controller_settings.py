@@ -1,5 +1,8 @@
-"""What the controller node runs on (pure, no ROS): its own parameters, the check of their
-names, the law's configuration built from them, and the layout of its per-step state message.
+"""
+What the controller node runs on (pure, no ROS).
+
+Its own parameters, the check of their names, the law's configuration built from them, and the
+layout of its per-step state message.
 
 :mod:`fmtej_controller.controller_node` declares :class:`NodeSettings` as ROS parameters
 (:func:`fmtej_controller.node_runner.declare_parameters`) and the law's settings from the
@@ -13,7 +16,7 @@ from typing import Any, Mapping, Optional, Sequence
 
 from fmtej_controller.laws import ControlConfigError, INTERNAL_NAMES
 from fmtej_controller.parameters import described
-from fmtej_controller.registry import CONTROLLER_NAMES, controller_config
+from fmtej_controller.registry import controller_config, CONTROLLER_NAMES
 from fmtej_controller.rig import rig_shoulder_limits
 from fmtej_controller.trajectories import PAPER_TRAJECTORIES
 
@@ -36,9 +39,12 @@ law's internals (:data:`fmtej_controller.laws.INTERNAL_NAMES`)."""
 
 @dataclass(frozen=True)
 class NodeSettings:
-    """The controller node's own parameters (the law's come from its configuration, the arm
-    model's from the rig's URDF): declared from these fields by
-    :func:`fmtej_controller.node_runner.declare_parameters`."""
+    """
+    The controller node's own parameters.
+
+    The law's come from its configuration, the arm model's from the rig's URDF. They are declared
+    from these fields by :func:`fmtej_controller.node_runner.declare_parameters`.
+    """
 
     controller: str = described(
         'fmtej_rig', f'controller: one of {", ".join(CONTROLLER_NAMES)} (fmtej_rig: the fuzzy '
@@ -85,12 +91,12 @@ class NodeSettings:
         False, "the reference's t = 0 is node time 0 (a simulation that starts at 0) instead "
         'of the first control step', read_only=True)
     observer_horizon_s: float = described(
-        -1.0, "for a controller with an observer (fmtej_rig): how far ahead it predicts the "
+        -1.0, 'for a controller with an observer (fmtej_rig): how far ahead it predicts the '
         "state, the loop's actuation delay; < 0: the controller's own (1.5 ms)", unit='s',
         low=-1.0, high=0.5, read_only=True)
     position_limits_rad: tuple = described(
         (_URDF_LIMITS.lower, _URDF_LIMITS.upper), "the shoulder's soft position limits "
-        '[lower, upper], mirrored from the drive node (the same default, the URDF\'s): a law '
+        "[lower, upper], mirrored from the drive node (the same default, the URDF's): a law "
         'torque pushing the shoulder further beyond one is sent as zero', unit='rad',
         read_only=True)
     velocity_limit_radps: float = described(
@@ -104,8 +110,12 @@ class NodeSettings:
 
 def check_settings(controller: str, trajectory: str, trigger: str, lockstep: bool,
                    use_sim_time: bool) -> None:
-    """Raise ValueError naming the parameter when a read-only choice is not one of its own, or
-    lockstep is asked for without sim time."""
+    """
+    Check the node's own settings.
+
+    Raise ValueError naming the parameter when a read-only choice is not one of its own, or
+    lockstep is asked for without sim time.
+    """
     if controller not in CONTROLLER_NAMES:
         raise ValueError(f'controller must be one of {CONTROLLER_NAMES}, got {controller!r}')
     if trajectory not in PAPER_TRAJECTORIES and trajectory != 'setpoint':
@@ -120,10 +130,14 @@ def check_settings(controller: str, trajectory: str, trigger: str, lockstep: boo
 
 def law_config(controller: str, period: float, fields: Mapping[str, Any],
                filter_cutoff_hz: float, observer_horizon_s: float) -> Any:
-    """The configuration of ``controller`` at the control ``period`` (s) with the tunable
-    ``fields`` (the law's or the network's own names) and the command filter; a controller with
-    an observer predicts ``observer_horizon_s`` ahead when that is >= 0, else its own horizon.
-    Raises :class:`fmtej_controller.laws.ControlConfigError` for settings that cannot work."""
+    """
+    Return the configuration of ``controller`` at the control ``period`` (s).
+
+    It has the tunable ``fields`` (the law's or the network's own names) and the command filter; a
+    controller with an observer predicts ``observer_horizon_s`` ahead when that is >= 0, else its
+    own horizon. Raises :class:`fmtej_controller.laws.ControlConfigError` for settings that cannot
+    work.
+    """
     config = controller_config(controller, dt=period,
                                **{**fields, 'filter_cutoff_hz': filter_cutoff_hz})
     if getattr(config, 'observer', None) is not None and observer_horizon_s >= 0.0:
@@ -132,9 +146,12 @@ def law_config(controller: str, period: float, fields: Mapping[str, Any],
 
 
 def refusal(values: Mapping[str, Any], build: Any) -> Optional[str]:
-    """Why a live change of parameters ``values`` ({name: value}) is refused, or None: a value
-    that is not finite, or a configuration ``build()`` rejects (its ControlConfigError's
-    message, which names the field)."""
+    """
+    Return why a live change of parameters ``values`` ({name: value}) is refused, or None.
+
+    Refused: a value that is not finite, or a configuration ``build()`` rejects (its
+    ControlConfigError's message, which names the field).
+    """
     for name, value in values.items():
         if isinstance(value, float) and not math.isfinite(value):
             return f'{name} must be finite, got {value}'
@@ -146,10 +163,13 @@ def refusal(values: Mapping[str, Any], build: Any) -> Optional[str]:
 
 
 def controller_state_fields(message_class: Any) -> tuple[str, ...]:
-    """The fields of fmtej_interfaces/ControllerState that :func:`state_row`'s values go to,
-    in :data:`STATE_NAMES` order (the message's own order; names lower-cased where ROS
-    requires it: D1 -> d1, kI_eff -> ki_eff). Raises ValueError when the message and
-    STATE_NAMES disagree."""
+    """
+    Return the fields of fmtej_interfaces/ControllerState that :func:`state_row`'s values go to.
+
+    They are in :data:`STATE_NAMES` order (the message's own order; names lower-cased where ROS
+    requires it: D1 -> d1, kI_eff -> ki_eff). Raises ValueError when the message and STATE_NAMES
+    disagree.
+    """
     fields = tuple(f for f in message_class.get_fields_and_field_types() if f != 'header')
     if tuple(n.lower() for n in STATE_NAMES) != fields:
         raise ValueError(f'ControllerState.msg fields {fields} are not STATE_NAMES '
@@ -159,8 +179,11 @@ def controller_state_fields(message_class: Any) -> tuple[str, ...]:
 
 def state_row(tau: float, y_des: float, y: float, now: float, commanded: bool, tick: int,
               internals: Optional[Mapping[str, Sequence[float]]]) -> list[float]:
-    """The ``position`` of one ``fmtej/state`` message, in the order of :data:`STATE_NAMES`
-    (NaN internals for a tick without a law step)."""
+    """
+    Return the ``position`` of one ``fmtej/state`` message.
+
+    In the order of :data:`STATE_NAMES` (NaN internals for a tick without a law step).
+    """
     values = [float(tau), float(y_des), float(y), float(now), float(bool(commanded)),
               float(tick)]
     values += ([float(internals[k][0]) for k in INTERNAL_NAMES] if internals is not None

@@ -1,4 +1,5 @@
-"""Drive node: the Faulhaber motion controller as the shoulder's ROS 2 interface (issue #6).
+"""
+Drive node: the Faulhaber motion controller as the shoulder's ROS 2 interface (issue #6).
 
 A lifecycle node (demos ``lifecycle_py`` idiom) and a thin adapter over
 :mod:`fmtej_controller.faulhaber`:
@@ -56,13 +57,6 @@ import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
-from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import JointState
-from std_msgs.msg import Bool, Float64MultiArray
-from std_srvs.srv import Trigger
-
 from fmtej_controller import homing
 from fmtej_controller.faulhaber import (decode_status, DriveConfigError, DriveCycle,
                                         DrivePortError, FaulhaberClient, FaulhaberError,
@@ -71,6 +65,12 @@ from fmtej_controller.node_runner import declare_parameters, effort_command, run
 from fmtej_controller.parameters import parameter_specs
 from fmtej_controller.rig import rig_shoulder_limits
 from fmtej_controller.safety import EStop, limited_torque, LimitsError, shoulder_limits
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
+from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool, Float64MultiArray
+from std_srvs.srv import Trigger
 
 OVERTEMPERATURE_BIT = 7
 
@@ -100,11 +100,11 @@ class DriveNode(LifecycleNode):
 
     def __init__(self, **kwargs):
         super().__init__('fmtej_drive', **kwargs)
-        ro = dict(read_only=True)
+        ro = {'read_only': True}
         self.declare_parameter('port', '/dev/ttyUSB0', ParameterDescriptor(
             description='serial device path or pyserial URL of the motion controller', **ro))
         self.declare_parameter('baud', 115200, ParameterDescriptor(
-            description='baud rate (the drive\'s BAUD setting; 8N1)', **ro,
+            description="baud rate (the drive's BAUD setting; 8N1)", **ro,
             integer_range=[IntegerRange(from_value=600, to_value=115200, step=0)]))
         self.declare_parameter('node_number', -1, ParameterDescriptor(
             description='drive node number to prefix, -1 for none (one drive on the line)',
@@ -125,18 +125,18 @@ class DriveNode(LifecycleNode):
             description='joint angle at encoder position 0 (the drive counts from power-up) '
                         'when there is no home file; ~/home finds and stores it', **ro))
         self.declare_parameter('home_file', '', ParameterDescriptor(
-            description='YAML file ~/home writes and configure reads the shoulder\'s home '
-                        'from (\'\': $ROS_HOME/fmtej/shoulder_home.yaml, ROS_HOME defaulting '
+            description="YAML file ~/home writes and configure reads the shoulder's home "
+                        "from ('': $ROS_HOME/fmtej/shoulder_home.yaml, ROS_HOME defaulting "
                         'to ~/.ros)', **ro))
         self.declare_parameter('home_source', 'vision', ParameterDescriptor(
-            description='what ~/home takes the shoulder angle from: vision (the camera\'s '
+            description="what ~/home takes the shoulder angle from: vision (the camera's "
                         'shoulder on vision/joint_states) or mechanical (the arm resting at '
                         'home_reference_rad)'))
         self.declare_parameter('home_reference_rad', 0.0, ParameterDescriptor(
             description='with home_source mechanical: the shoulder angle of the mechanical '
                         'reference the arm rests at when ~/home is called (rad)'))
         self.declare_parameter('vision_shoulder_name', 'shoulder_vision', ParameterDescriptor(
-            description='JointState name of the camera\'s shoulder on vision/joint_states',
+            description="JointState name of the camera's shoulder on vision/joint_states",
             **ro))
         self.declare_parameter('home_check_tolerance_rad', 0.05, ParameterDescriptor(
             description='the encoder and the camera disagreeing by more (arm at rest): '
@@ -145,7 +145,7 @@ class DriveNode(LifecycleNode):
         self.declare_parameter('read_current', True, ParameterDescriptor(
             description='query GRC every cycle (else effort from the commanded current)', **ro))
         self.declare_parameter('pipeline_queries', False, ParameterDescriptor(
-            description='send a cycle\'s queries in one batch (one drive on the line only)',
+            description="send a cycle's queries in one batch (one drive on the line only)",
             **ro))
         self.declare_parameter('send_on_command', False, ParameterDescriptor(
             description='send each effort command to the drive when it arrives (one U '
@@ -159,10 +159,10 @@ class DriveNode(LifecycleNode):
         self.declare_parameter('position_limits_rad', [urdf.lower, urdf.upper],
                                ParameterDescriptor(
             description='shoulder soft position limits [lower, upper] (rad): beyond one, a '
-                        'torque pushing further out is zeroed (default: the URDF\'s)', **ro))
+                        "torque pushing further out is zeroed (default: the URDF's)", **ro))
         self.declare_parameter('velocity_limit_radps', urdf.velocity, ParameterDescriptor(
             description='shoulder soft speed limit (rad/s): beyond it, a torque speeding the '
-                        'joint up further is zeroed (default: the URDF\'s)', **ro))
+                        "joint up further is zeroed (default: the URDF's)", **ro))
 
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self._joint_pub = self.create_lifecycle_publisher(JointState, 'joint_states',
@@ -263,8 +263,12 @@ class DriveNode(LifecycleNode):
         return f'could not disable the drive ({error})'
 
     def _stop_cycle(self):
-        """Stop the cycle: its thread (joined, so that nothing else uses the port after this)
-        and the executor's timer that supervises it."""
+        """
+        Stop the cycle.
+
+        That is: its thread (joined, so that nothing else uses the port after this) and the
+        executor's timer that supervises it.
+        """
         if self._supervisor is not None:
             self._supervisor.cancel()
             self.destroy_timer(self._supervisor)
@@ -455,7 +459,7 @@ class DriveNode(LifecycleNode):
                 self._vision.append((time.monotonic(), float(msg.position[i])))
 
     def _home_reference(self, now):
-        """The shoulder angle ~/home zeroes on, from ``home_source``."""
+        """Return the shoulder angle ~/home zeroes on, from ``home_source``."""
         source = self.get_parameter('home_source').value
         if source == 'vision':
             return source, homing.vision_reference(list(self._vision), now)
@@ -465,8 +469,12 @@ class DriveNode(LifecycleNode):
                                  f'{source!r}')
 
     def _on_home(self, request, response):
-        """Zero the shoulder on the reference; the arm must be still and unpowered (no
-        command being applied). Stored in the home file, used from the next reading on."""
+        """
+        Zero the shoulder on the reference.
+
+        The arm must be still and unpowered (no command being applied). Stored in the home file,
+        used from the next reading on.
+        """
         del request
         response.success = False
         reading, cycle = self._reading, self._cycle
@@ -522,9 +530,13 @@ class DriveNode(LifecycleNode):
         self._sent = True
 
     def _io_loop(self, period):
-        """The cycle's thread: a cycle every ``period`` s (a late one is not made up in a
-        burst), and with ``send_on_command`` each new command at once. A drive failure ends it;
-        :meth:`_supervise` acts on it."""
+        """
+        Run the cycle's thread.
+
+        A cycle every ``period`` s (a late one is not made up in a burst), and with
+        ``send_on_command`` each new command at once. A drive failure ends it; :meth:`_supervise`
+        acts on it.
+        """
         due = time.monotonic()
         while not self._io_stop.is_set():
             wait = due - time.monotonic()
@@ -541,8 +553,11 @@ class DriveNode(LifecycleNode):
                 break
 
     def _io_call(self, action):
-        """Serial I/O on the cycle's thread; False after a drive failure (kept for
-        :meth:`_supervise`)."""
+        """
+        Do serial I/O on the cycle's thread.
+
+        Return False after a drive failure (kept for :meth:`_supervise`).
+        """
         try:
             action()
             return True
@@ -553,7 +568,7 @@ class DriveNode(LifecycleNode):
         return False
 
     def _supervise(self):
-        """The executor's side of a failure on the cycle's thread: ErrorProcessing."""
+        """Handle the executor's side of a failure on the cycle's thread: ErrorProcessing."""
         if self._io_fault is None or self._io is None:
             return
         self._fault = self._io_fault
@@ -651,7 +666,7 @@ class DriveNode(LifecycleNode):
     # --- diagnostics ------------------------------------------------------------------------
 
     def diagnostics(self):
-        """The current DiagnosticStatus (also for tests)."""
+        """Return the current DiagnosticStatus (also for tests)."""
         now = time.monotonic()
         span = max(1e-9, now - self._window_start)
         rate = self._window_cycles / span

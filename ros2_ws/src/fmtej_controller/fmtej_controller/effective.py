@@ -1,4 +1,5 @@
-"""Effective Jacobian and effective inertia of an underactuated arm (paper eq. 5).
+"""
+Effective Jacobian and effective inertia of an underactuated arm (paper eq. 5).
 
 With the passive joints free (their torque is zero, eq. 2), the passive accelerations follow
 from the active ones: ``qp'' = -Hpp^-1 (Hpa qa'' + Cp)``. Substituting into the task motion
@@ -12,11 +13,10 @@ numpy arrays (..., n) and return (..., m, a) and (..., a, a).
 from collections.abc import Sequence
 import math
 
-import numpy as np
-import numpy.typing as npt
-
 from fmtej_controller.arm import (dynamics_lists, joint_rows, JointValue, kinematics_lists,
                                   PlanarArm, solve_lists, stack_rows)
+import numpy as np
+import numpy.typing as npt
 
 
 class EffectiveJacobianError(ValueError):
@@ -26,7 +26,8 @@ class EffectiveJacobianError(ValueError):
 def effective_terms_lists(arm: PlanarArm, H: Sequence[JointValue],
                           J: Sequence[Sequence[JointValue]]
                           ) -> tuple[list[list[JointValue]], list[list[JointValue]]]:
-    """Return (Ja~, Haa~) of eq. (5) from H (flat n*n) and task Jacobian rows J (m lists of n).
+    """
+    Return (Ja~, Haa~) of eq. (5) from H (flat n*n) and task Jacobian rows J (m lists of n).
 
     Ja~ is a list of m rows of a entries; Haa~ a list of a rows of a entries.
     """
@@ -46,7 +47,8 @@ def effective_terms_lists(arm: PlanarArm, H: Sequence[JointValue],
 
 def effective_jacobian_mass_free_lists(arm: PlanarArm, q: Sequence[JointValue]
                                        ) -> list[list[JointValue]]:
-    """Ja~ of eq. (5) for one passive, uniform last link, from link lengths alone.
+    """
+    Ja~ of eq. (5) for one passive, uniform last link, from link lengths alone.
 
     For a uniform slender last link (lc = l/2, I = m l^2/12) the ratio Hpa/Hpp is
     ``1 + sum_{j <= b < n-1} (3 l_b / (2 l_n)) cos(theta_n - theta_b)`` for active joint j:
@@ -102,7 +104,8 @@ def effective_jacobian_mass_free(arm: PlanarArm, q: npt.ArrayLike) -> np.ndarray
 
 def task_space_inertia_lists(ja: Sequence[Sequence[float]], haa: Sequence[Sequence[float]]
                              ) -> list[list[float]]:
-    """Task-space inertia ``H^ = Ja~^-T Haa~ Ja~^-1`` of eq. (8), for m = a.
+    """
+    Task-space inertia ``H^ = Ja~^-T Haa~ Ja~^-1`` of eq. (8), for m = a.
 
     :param ja: Ja~ as m rows of a entries (m); ``haa``: Haa~ as a rows of a entries
         (kg m^2), both from :func:`effective_terms_lists`.

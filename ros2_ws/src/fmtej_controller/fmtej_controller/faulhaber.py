@@ -1,4 +1,5 @@
-"""Faulhaber MCDC 3006 S / MCDC 2805 over RS232: the protocol client and the motor model.
+r"""
+Faulhaber MCDC 3006 S / MCDC 2805 over RS232: the protocol client and the motor model.
 
 Pure (no rclpy): the drive node (:mod:`fmtej_controller.drive_node`) and the benchmark
 (:mod:`fmtej_sim.bench_drive`) are thin users of it; the emulator of
@@ -10,7 +11,7 @@ with ``ANSW2`` a command that is not a query answers ``OK``; errors come back as
 carry no node number, so exactly one request is in flight at a time (or, for one drive on the
 line, a pipelined batch of queries whose replies come back in order, :meth:`query_many`).
 
-The client works over any pyserial-like object: ``write(bytes)``, ``read_until(b'\\r\\n')``
+The client works over any pyserial-like object: ``write(bytes)``, ``read_until(b'\r\n')``
 (returning what arrived before the port's read timeout), ``reset_input_buffer()``. A reply that
 does not arrive within the timeout is asked for once more, once the line has been quiet for a
 read timeout (:meth:`FaulhaberClient.settle`: the late answers of a stalled drive would
@@ -71,7 +72,7 @@ class DriveErrorReply(FaulhaberError):
         hint = {
             'unknown command': 'the firmware does not know this command: check the '
                                'controller type (GTYP) against docs/drive.md',
-            'invalid parameter': 'the argument is out of the drive\'s range: check the '
+            'invalid parameter': "the argument is out of the drive's range: check the "
                                  'current limits, encoder resolution and baud parameters',
             'command not available': 'the drive is in the wrong mode for it (U needs '
                                      'VOLTMOD, V needs CONTMOD)',
@@ -95,8 +96,11 @@ class DrivePortError(FaulhaberError):
 
 
 class DriveConfigError(ValueError):
-    """Motor or drive parameters that describe no usable drive; the message says what to
-    change."""
+    """
+    Motor or drive parameters that describe no usable drive.
+
+    The message says what to change.
+    """
 
 
 def _normal(text):
@@ -106,7 +110,7 @@ def _normal(text):
 
 
 def is_error_reply(text: str) -> bool:
-    """True for one of :data:`ERROR_REPLIES` (any case, any dash)."""
+    """Return True for one of :data:`ERROR_REPLIES` (any case, any dash)."""
     return _normal(text) in {_normal(e) for e in ERROR_REPLIES}
 
 
@@ -119,7 +123,11 @@ def _is_integer(reply):
 
 
 def format_command(name: str, argument: float | None = None, node: int | None = None) -> bytes:
-    """The request bytes: ``[node]NAME[argument]`` + CR, e.g. ``format_command('U', -120)``."""
+    """
+    Return the request bytes: ``[node]NAME[argument]`` + CR.
+
+    E.g. ``format_command('U', -120)``.
+    """
     if not name.isalpha():
         raise DriveConfigError(f'a command name is letters only, got {name!r}')
     text = ('' if node is None else str(int(node))) + name.upper()
@@ -148,13 +156,14 @@ class LinkStats:
     rtts: list = field(default_factory=list)
 
     def take_rtts(self) -> list[float]:
-        """The round trips since the last call (and forget them)."""
+        """Return the round trips since the last call (and forget them)."""
         out, self.rtts = self.rtts, []
         return out
 
 
 class FaulhaberClient:
-    """Request/reply over a pyserial-like port, one request in flight, retry once on timeout.
+    """
+    Request/reply over a pyserial-like port, one request in flight, retry once on timeout.
 
     :param port: the open port; its read timeout bounds every wait for a reply.
     :param node: node number to prefix, None for none (one drive on the line).
@@ -181,7 +190,8 @@ class FaulhaberClient:
         return raw[:-2].decode('ascii', errors='replace')
 
     def exchange(self, request: bytes, stale: Callable[[str], bool] | None = None) -> str:
-        """Send one request (bytes with CR) and return its reply text (without CR LF).
+        """
+        Send one request (bytes with CR) and return its reply text (without CR LF).
 
         :param stale: a predicate on a reply that marks it as the late answer of an earlier
             request (an ``OK`` where a number is due, a number where ``OK`` is due); one such
@@ -209,11 +219,14 @@ class FaulhaberClient:
                            f'that the drive is powered')
 
     def settle(self, rounds: int = 3) -> None:
-        """After a timeout: wait until no byte has come for one read timeout of the port,
-        dropping what comes (the late answers of the timed-out requests), at most ``rounds``
-        timeouts long. Without it a drive that stalled past the timeout and then answered
-        shifted every later answer by one request (measured in the HIL test: U read a GN
-        number and the node faulted)."""
+        """
+        Wait, after a timeout, until no byte has come for one read timeout of the port.
+
+        It drops what comes (the late answers of the timed-out requests), at most ``rounds``
+        timeouts long. Without it a drive that stalled past the timeout and then answered shifted
+        every later answer by one request (measured in the HIL test: U read a GN number and the
+        node faulted).
+        """
         wait = getattr(self.port, 'timeout', None) or 0.05
         self._io(self.port.reset_input_buffer)
         for _ in range(rounds):
@@ -224,8 +237,12 @@ class FaulhaberClient:
             self._io(self.port.reset_input_buffer)
 
     def discard_stale(self) -> None:
-        """Drop bytes waiting before a request: a reply that came after its timeout would
-        otherwise be read as the answer to the next request."""
+        """
+        Drop bytes waiting before a request.
+
+        A reply that came after its timeout would otherwise be read as the answer to the next
+        request.
+        """
         if self._io(getattr, self.port, 'in_waiting', 0):
             self.stats.stale += 1
             self._io(self.port.reset_input_buffer)
@@ -237,7 +254,7 @@ class FaulhaberClient:
         return reply
 
     def command(self, name: str, argument: float | None = None) -> None:
-        """A command that is not a query: the drive (in ANSW2) must answer OK."""
+        """Send a command that is not a query: the drive (in ANSW2) must answer OK."""
         request = format_command(name, argument, self.node)
         reply = self._check(request, self.exchange(request, stale=_is_integer))
         if reply.strip().upper() != 'OK':
@@ -249,7 +266,7 @@ class FaulhaberClient:
                                         'is the drive in ANSW2?') + ')')
 
     def query_text(self, name: str) -> str:
-        """A query whose answer is text (VER, GTYP)."""
+        """Send a query whose answer is text (VER, GTYP)."""
         request = format_command(name, None, self.node)
         return self._check(request, self.exchange(request)).strip()
 
@@ -263,15 +280,19 @@ class FaulhaberClient:
                                      f'(noise on the line?)') from None
 
     def query(self, name: str) -> int:
-        """An integer query (POS, GN, GRC, OST, TEM, ...)."""
+        """Send an integer query: POS, GN, GRC, OST, TEM and the like."""
         request = format_command(name, None, self.node)
         return self._integer(request, self._check(request, self.exchange(request,
                                                                          stale=_is_ok)))
 
     def query_many(self, names: Sequence[str], pipeline: bool = False) -> list[int]:
-        """Several integer queries; with ``pipeline`` all requests go out before the first
-        reply is read (one drive on the line answers in order). A timeout in a pipelined batch
-        falls back to one request at a time, each with its own retry."""
+        """
+        Send several integer queries.
+
+        With ``pipeline`` all requests go out before the first reply is read (one drive on the line
+        answers in order). A timeout in a pipelined batch falls back to one request at a time, each
+        with its own retry.
+        """
         if not pipeline or len(names) < 2:
             return [self.query(n) for n in names]
         requests = [format_command(n, None, self.node) for n in names]
@@ -300,7 +321,8 @@ class FaulhaberClient:
 
 @dataclass(frozen=True)
 class MotorModel:
-    """DC motor with gearhead, as the host sees it (SI units unless the name says).
+    """
+    DC motor with gearhead, as the host sees it (SI units unless the name says).
 
     Defaults: Faulhaber 2342L012 (kM 13.4 mN m/A, kE 1.4 mV/rpm, R 1.9 ohm, the figures of the
     issue; docs/drive.md says where they come from) with a 14:1 gearhead of efficiency 0.8
@@ -383,8 +405,11 @@ class MotorModel:
         return current * self.joint_per_motor_current
 
     def voltage_for_current(self, current: float, motor_rpm: float) -> float:
-        """Terminal voltage (V) that drives ``current`` at motor speed ``motor_rpm``:
-        U = R i + kE n (steady state; the electrical time constant L/R is neglected)."""
+        """
+        Return the terminal voltage (V) that drives ``current`` at motor speed ``motor_rpm``.
+
+        U = R i + kE n (steady state; the electrical time constant L/R is neglected).
+        """
         return self.resistance * current + self.back_emf_constant * motor_rpm
 
     def current_for_voltage(self, voltage: float, motor_rpm: float) -> float:
@@ -403,7 +428,7 @@ class MotorModel:
         return joint_rate * self.gear_ratio / RPM_TO_RAD_S
 
     def u_value(self, voltage: float) -> int:
-        """The U argument (integer) for a terminal voltage, clamped to the supply."""
+        """Return the U argument (integer) for a terminal voltage, clamped to the supply."""
         v = min(self.supply_voltage, max(-self.supply_voltage, voltage))
         return int(round(v / self.supply_voltage * self.voltage_full_scale))
 
@@ -414,7 +439,8 @@ class MotorModel:
 
     def command(self, tau_joint: float, motor_rpm: float,
                 strategy: str = 'voltage') -> 'MotorCommand':
-        """The drive command for a wanted joint torque at the measured motor speed.
+        """
+        Return the drive command for a wanted joint torque at the measured motor speed.
 
         Clamps the torque to ``torque_limit`` and the current to ``peak_current``; in the
         voltage strategy the voltage to the supply (at high speed the wanted current may then
@@ -453,7 +479,8 @@ class MotorModel:
 
 @dataclass(frozen=True)
 class MotorCommand:
-    """What :meth:`MotorModel.command` asks of the drive.
+    """
+    What :meth:`MotorModel.command` asks of the drive.
 
     ``u``: the U argument (voltage strategy); ``limit_and_speed``: (LPC = LCC mA, V rpm)
     (velocity saturation); ``limited``: which clamps acted.
@@ -481,7 +508,8 @@ class Reading:
 
 
 class DriveCycle:
-    """One control cycle over the link: read POS, GN (and GRC), send the torque command.
+    """
+    One control cycle over the link: read POS, GN (and GRC), send the torque command.
 
     :param client: a :class:`FaulhaberClient`.
     :param model: the :class:`MotorModel`.
@@ -512,7 +540,8 @@ class DriveCycle:
         self.last_command = None
 
     def configure(self) -> str:
-        """Answer mode, a check that the drive answers, disabled, encoder, limits, mode.
+        """
+        Answer mode, a check that the drive answers, disabled, encoder, limits, mode.
 
         Returns the drive's version string.
         """

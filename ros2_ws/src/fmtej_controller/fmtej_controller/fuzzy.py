@@ -1,4 +1,5 @@
-"""Mamdani fuzzy gain tuner of the fuzzy MTEJ controller with integrator (eq. 13, Tables 2-3).
+"""
+Mamdani fuzzy gain tuner of the fuzzy MTEJ controller with integrator (eq. 13, Tables 2-3).
 
 The tuner maps the task-space error ``e`` (m), its rate ``e'`` (m/s) and its acceleration
 ``e''`` (m/s^2) to the two gain modifiers of eq. (12)-(13),
@@ -87,7 +88,8 @@ class FuzzyConfigError(ValueError):
 
 @dataclass(frozen=True)
 class FuzzyParams:
-    """Breakpoints and output universes of the fuzzy gain tuner (eq. 13, Tables 2-3).
+    """
+    Breakpoints and output universes of the fuzzy gain tuner (eq. 13, Tables 2-3).
 
     :param L: breakpoint of the error sets EN/EP (m): EN is full for e <= -L, EP for e >= L.
     :param L1_rate: inner breakpoint of the error-rate sets (m/s): RN (RP) is full at -L1 (+L1).
@@ -160,7 +162,8 @@ class FuzzyParams:
 
 
 def breakpoints_for_reading(reading: str = 'b') -> dict[str, float]:
-    """Rate and acceleration breakpoints for one reading of the paper's rig values.
+    """
+    Rate and acceleration breakpoints for one reading of the paper's rig values.
 
     The paper (section 4) says: "L1 and L2 in Fig. 2 for rate and acceleration of error are
     (0.01, 0.005) and (0.1, 0.2), respectively", which parses two ways:
@@ -231,7 +234,8 @@ def _expand(pair, n):
 
 
 def error_memberships(e: float, L: float) -> tuple[float, float]:
-    """Memberships (EN, EP) of the error ``e`` (m) with breakpoint ``L`` (m).
+    """
+    Memberships (EN, EP) of the error ``e`` (m) with breakpoint ``L`` (m).
 
     EN is 1 for e <= -L and falls linearly to 0 at e = +L; EP = 1 - EN.
     """
@@ -239,7 +243,8 @@ def error_memberships(e: float, L: float) -> tuple[float, float]:
 
 
 def four_set_memberships(x: float, L1: float, L2: float) -> tuple[float, float, float, float]:
-    """Memberships (BN, N, P, BP) of x in the four rate or acceleration sets.
+    """
+    Memberships (BN, N, P, BP) of x in the four rate or acceleration sets.
 
     Used for e' (m/s; RBN, RN, RP, RBP) and e'' (m/s^2; ABN, AN, AP, ABP). BN is 1 for
     x <= -L2 and falls to 0 at -L1; N rises from 0 at -L2 to 1 at -L1 and falls to 0 at +L1;
@@ -253,7 +258,8 @@ def four_set_memberships(x: float, L1: float, L2: float) -> tuple[float, float, 
 
 
 def output_memberships(x: float, lo: float, hi: float, spread: float) -> tuple[float, float]:
-    """Memberships (N, P) of the output value x on the universe [lo, hi].
+    """
+    Memberships (N, P) of the output value x on the universe [lo, hi].
 
     N is 1 at lo and falls linearly to 0 at lo + spread * (hi - lo), then stays 0; P is 0 up to
     hi - spread * (hi - lo) and rises linearly to 1 at hi. Outside [lo, hi] the sets are
@@ -266,7 +272,8 @@ def output_memberships(x: float, lo: float, hi: float, spread: float) -> tuple[f
 
 
 def membership_breakpoints(params: FuzzyParams) -> dict[str, tuple[float, ...]]:
-    """Every breakpoint of every membership function, per variable.
+    """
+    Every breakpoint of every membership function, per variable.
 
     The piecewise-linear membership functions are linear between consecutive breakpoints, so a
     sampled universe that contains them reproduces the functions exactly under linear
@@ -291,7 +298,8 @@ def membership_breakpoints(params: FuzzyParams) -> dict[str, tuple[float, ...]]:
 # --- defuzzification -----------------------------------------------------------------------
 
 def output_centroid(lo: float, hi: float, spread: float) -> Callable[[float, float], float]:
-    """Exact centroid of the aggregated output set, as a function of the two activations.
+    """
+    Exact centroid of the aggregated output set, as a function of the two activations.
 
     Builds ``centroid(wN, wP)``: the centroid over [lo, hi] of the aggregate
     max(min(wN, N(x)), min(wP, P(x))), with N and P the output sets of
@@ -355,7 +363,8 @@ def output_centroid(lo: float, hi: float, spread: float) -> Callable[[float, flo
 
 
 def _neighbour_rules(table):
-    """Rule table -> for each pair (i, j) of first non-zero sets, the 2 x 2 neighbouring rules.
+    """
+    Rule table -> for each pair (i, j) of first non-zero sets, the 2 x 2 neighbouring rules.
 
     ``result[i][j]`` is (P?(i, j), P?(i, j+1), P?(i+1, j), P?(i+1, j+1)), True where the rule
     "row set i and column set j" concludes P (False: N). Precomputed from the table data so
@@ -384,7 +393,8 @@ _check_tables()
 # --- the fast path -------------------------------------------------------------------------
 
 def _fire(pattern, x0, x1, y0, y1):
-    """Aggregated (N, P) activations of the 2 x 2 rules between two inputs' non-zero sets.
+    """
+    Return the aggregated (N, P) activations of the 2 x 2 rules between two inputs' non-zero sets.
 
     ``pattern`` holds, for the rule pairs (x0, y0), (x0, y1), (x1, y0), (x1, y1), True where
     the rule's output is P. A firing degree is an AND (min); the activations of one output term
@@ -402,7 +412,8 @@ def _fire(pattern, x0, x1, y0, y1):
 
 
 class FuzzyGainTuner:
-    """Fast evaluation of the fuzzy gain modifiers D1, D2 of eq. (13) (Tables 2-3).
+    """
+    Fast evaluation of the fuzzy gain modifiers D1, D2 of eq. (13) (Tables 2-3).
 
     Pure Python floats and ``min``/``max``, a few microseconds a call in CPython, for use in
     every control step. Same definition as ``fuzzy_reference.SkfuzzyReference`` (the
@@ -424,7 +435,8 @@ class FuzzyGainTuner:
         self._d2 = output_centroid(p.d2_range[0], p.d2_range[1], p.output_spread)
 
     def evaluate(self, e: float, de: float, dde: float) -> tuple[float, float]:
-        """Gain modifiers (D1, D2) for one control step.
+        """
+        Gain modifiers (D1, D2) for one control step.
 
         :param e: task-space error x_d - x (m).
         :param de: its rate e' (m/s).
@@ -447,7 +459,8 @@ class FuzzyGainTuner:
         return d1, self._d2(*_fire(self._d2_rules[0][kr], en, ep, r0, r1))
 
     def evaluate_with_memberships(self, e: float, de: float, dde: float) -> dict[str, Any]:
-        """Slow, explicit evaluation for debugging and plots: all 24 rules, every membership.
+        """
+        Slow, explicit evaluation for debugging and plots: all 24 rules, every membership.
 
         Fires every rule of Tables 2 and 3 (not only the neighbouring ones the fast path
         visits), so it also serves as an independent check of :meth:`evaluate`.

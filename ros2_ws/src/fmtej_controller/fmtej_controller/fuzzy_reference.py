@@ -1,4 +1,5 @@
-"""scikit-fuzzy reference of the fuzzy gain tuner (eq. 13, Tables 2-3), for tests and benchmarks.
+"""
+scikit-fuzzy reference of the fuzzy gain tuner (eq. 13, Tables 2-3), for tests and benchmarks.
 
 Built with ``skfuzzy.control`` from the definition objects of :mod:`fmtej_controller.fuzzy`
 (parameters, membership functions, rule tables), so that the fast path is checked against an
@@ -30,10 +31,9 @@ and ``defuzzify/defuzz.py``):
 
 import warnings
 
+from fmtej_controller import fuzzy
 import numpy as np
 import skfuzzy.control as ctrl
-
-from fmtej_controller import fuzzy
 
 
 def _input_universe(breakpoints):
@@ -49,7 +49,8 @@ def _output_universe(breakpoints, points):
 
 
 class SkfuzzyReference:
-    """The fuzzy tuner as a scikit-fuzzy ``ControlSystemSimulation`` (slow, for checks only).
+    """
+    The fuzzy tuner as a scikit-fuzzy ``ControlSystemSimulation`` (slow, for checks only).
 
     :param params: :class:`~fmtej_controller.fuzzy.FuzzyParams`; defaults as in the fast path.
     :param output_points: evenly spaced samples of each output universe (the exact set
@@ -103,7 +104,8 @@ class SkfuzzyReference:
         self.simulation = ctrl.ControlSystemSimulation(self.system)
 
     def evaluate(self, e: float, de: float, dde: float) -> tuple[float, float]:
-        """(D1, D2) for the error e (m), rate de (m/s) and acceleration dde (m/s^2).
+        """
+        (D1, D2) for the error e (m), rate de (m/s) and acceleration dde (m/s^2).
 
         Inputs are clipped to the antecedent universes; the sets are flat there, so this is the
         same function as the fast path's on the whole real line.

@@ -1,4 +1,5 @@
-"""Shoulder homing (pure, no ROS; issue #15): where the encoder's zero is, kept across restarts.
+"""
+Shoulder homing (pure, no ROS; issue #15): where the encoder's zero is, kept across restarts.
 
 The MCDC counts encoder positions from its power-up, so the joint angle is
 ``offset + counts -> angle``, and the offset must be found again whenever the drive was
@@ -38,7 +39,8 @@ class HomingError(ValueError):
 
 @dataclass(frozen=True)
 class HomeRecord:
-    """A homing's result, as stored in the home file.
+    """
+    A homing's result, as stored in the home file.
 
     :param offset_rad: joint angle at encoder position 0 (rad): what ``joint_offset_rad`` is.
     :param source: 'vision' or 'mechanical'.
@@ -53,15 +55,21 @@ class HomeRecord:
 
 
 def default_home_file() -> Path:
-    """``$ROS_HOME/fmtej/shoulder_home.yaml`` (``ROS_HOME`` defaults to ``~/.ros``, as ROS
-    2's own logs do)."""
+    """
+    Return the default home file, ``$ROS_HOME/fmtej/shoulder_home.yaml``.
+
+    ``ROS_HOME`` defaults to ``~/.ros``, as ROS 2's own logs do.
+    """
     ros_home = os.environ.get('ROS_HOME') or os.path.join(os.path.expanduser('~'), '.ros')
     return Path(ros_home) / 'fmtej' / 'shoulder_home.yaml'
 
 
 def home_offset(reference_rad: float, angle_without_offset_rad: float) -> float:
-    """The offset (rad) that makes the encoder's angle ``angle_without_offset_rad`` (counts to
-    joint angle, no offset) read ``reference_rad``."""
+    """
+    Return the offset (rad) that makes the encoder's angle read ``reference_rad``.
+
+    The encoder's angle is ``angle_without_offset_rad`` (counts to joint angle, no offset).
+    """
     if not (math.isfinite(reference_rad) and math.isfinite(angle_without_offset_rad)):
         raise HomingError(f'cannot home on a non-finite angle (reference {reference_rad}, '
                           f'encoder {angle_without_offset_rad})')
@@ -71,10 +79,14 @@ def home_offset(reference_rad: float, angle_without_offset_rad: float) -> float:
 def vision_reference(samples: Sequence[tuple[float, float]], now: float, *,
                      window_s: float = 0.5, min_samples: int = 5,
                      still_rad: float = 0.005) -> float:
-    """The shoulder angle (rad) the camera sees, from its samples ``(receive time s, angle
-    rad)``: the mean of those of the last ``window_s`` before ``now``. Raises
-    :class:`HomingError` when fewer than ``min_samples`` are that recent or their spread (max -
-    min) exceeds ``still_rad`` (the arm moves, or the detection is noisy)."""
+    """
+    Return the shoulder angle (rad) the camera sees.
+
+    It comes from its samples ``(receive time s, angle rad)``: the mean of those of the last
+    ``window_s`` before ``now``. Raises :class:`HomingError` when fewer than ``min_samples`` are
+    that recent or their spread (max - min) exceeds ``still_rad`` (the arm moves, or the detection
+    is noisy).
+    """
     recent = [angle for t, angle in samples
               if now - window_s <= t <= now and math.isfinite(angle)]
     if len(recent) < min_samples:
@@ -85,26 +97,29 @@ def vision_reference(samples: Sequence[tuple[float, float]], now: float, *,
     spread = max(recent) - min(recent)
     if spread > still_rad:
         raise HomingError(
-            f'the camera\'s shoulder angle moved by {spread:.4f} rad in the last '
+            f"the camera's shoulder angle moved by {spread:.4f} rad in the last "
             f'{window_s:g} s (at most {still_rad:g} allowed): let the arm come to rest, then '
             'home again')
     return sum(recent) / len(recent)
 
 
 def home_mismatch(encoder_rad: float, vision_rad: float, tolerance_rad: float) -> str | None:
-    """Why the encoder's shoulder angle disagrees with the camera's (None when within
-    ``tolerance_rad``): after a power cycle of the drive, the stored home is wrong."""
+    """
+    Return why the encoder's shoulder angle disagrees with the camera's.
+
+    None when within ``tolerance_rad``; after a power cycle of the drive, the stored home is wrong.
+    """
     gap = encoder_rad - vision_rad
     if abs(gap) <= tolerance_rad:
         return None
-    return (f'the encoder\'s shoulder ({encoder_rad:.3f} rad) differs from the camera\'s '
+    return (f"the encoder's shoulder ({encoder_rad:.3f} rad) differs from the camera's "
             f'({vision_rad:.3f} rad) by {gap:+.3f} rad: was the drive power-cycled? home '
             'again with ~/home')
 
 
 def new_record(offset_rad: float, source: str, reference_rad: float,
                when: datetime.datetime | None = None) -> HomeRecord:
-    """A :class:`HomeRecord` stamped ``when`` (now, UTC, by default)."""
+    """Return a :class:`HomeRecord` stamped ``when`` (now, UTC, by default)."""
     if source not in HOME_SOURCES:
         raise HomingError(f'home_source must be one of {HOME_SOURCES}, got {source!r}')
     when = when or datetime.datetime.now(datetime.timezone.utc)
@@ -113,14 +128,17 @@ def new_record(offset_rad: float, source: str, reference_rad: float,
 
 
 def save_home(path: Path, record: HomeRecord) -> None:
-    """Write ``record`` to ``path`` atomically (a crash leaves the old file or the new one,
-    never half of one); the folder is made when missing."""
+    """
+    Write ``record`` to ``path`` atomically.
+
+    A crash leaves the old file or the new one, never half of one; the folder is made when missing.
+    """
     path = Path(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(path.name + '.tmp')
         with open(tmp, 'w', encoding='utf-8') as f:
-            f.write('# fmtej shoulder home, written by the drive node\'s ~/home service; '
+            f.write("# fmtej shoulder home, written by the drive node's ~/home service; "
                     'valid while the drive stays powered\n')
             yaml.safe_dump(asdict(record), f, sort_keys=False)
             f.flush()
@@ -132,8 +150,12 @@ def save_home(path: Path, record: HomeRecord) -> None:
 
 
 def load_home(path: Path) -> HomeRecord | None:
-    """The record in ``path``, None when there is no such file. A file that exists but does
-    not hold a record raises :class:`HomingError` (a damaged home must not read as 0)."""
+    """
+    Return the record in ``path``, None when there is no such file.
+
+    A file that exists but does
+    not hold a record raises :class:`HomingError` (a damaged home must not read as 0).
+    """
     path = Path(path)
     try:
         text = path.read_text(encoding='utf-8')

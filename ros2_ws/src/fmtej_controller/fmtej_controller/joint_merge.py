@@ -1,4 +1,5 @@
-"""One joint state of the whole arm from its sources (pure, no ROS; issue #15, item 2).
+"""
+One joint state of the whole arm from its sources (pure, no ROS; issue #15, item 2).
 
 On the rig the shoulder comes from the drive (``joint_states``) and the elbow from the camera
 (``vision/joint_states``); robot_state_publisher needs both in one message to place every link.
@@ -13,8 +14,12 @@ from typing import Sequence
 
 @dataclass(frozen=True)
 class JointSample:
-    """One joint's newest sample: position (rad), velocity (rad/s), effort (N m; NaN when its
-    source has none), its stamp (ns) and when it came (s, the merger's clock)."""
+    """
+    One joint's newest sample.
+
+    Position (rad), velocity (rad/s), effort (N m; NaN when its source has none), its stamp (ns)
+    and when it came (s, the merger's clock).
+    """
 
     position: float
     velocity: float
@@ -46,7 +51,7 @@ class JointMerge:
                 float(efforts[i]) if i < len(efforts) else math.nan, int(stamp_ns), now)
 
     def merged(self, now: float) -> tuple[list[JointSample], str]:
-        """(the samples of every joint in order, '') or ([], why not)."""
+        """Return (the samples of every joint in order, '') or ([], why not)."""
         out = []
         for name in self.names:
             sample = self.samples.get(name)

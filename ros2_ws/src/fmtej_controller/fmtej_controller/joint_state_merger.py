@@ -1,4 +1,5 @@
-"""Joint state merger node: the whole arm's ``robot/joint_states`` for robot_state_publisher.
+"""
+Joint state merger node: the whole arm's ``robot/joint_states`` for robot_state_publisher.
 
 Subscribes ``joint_states`` (the drive's shoulder, or the plant's) and ``vision/joint_states``
 (the camera's elbow, or the plant's), both best effort as they are published, and publishes at
@@ -12,14 +13,13 @@ stamp. Nothing while a joint has no sample younger than ``max_age_s``
 
 import time
 
+from fmtej_controller.controller_settings import JOINT_NAMES
+from fmtej_controller.joint_merge import JointMerge
+from fmtej_controller.node_runner import run_node
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
-
-from fmtej_controller.controller_settings import JOINT_NAMES
-from fmtej_controller.joint_merge import JointMerge
-from fmtej_controller.node_runner import run_node
 
 
 class JointStateMerger(Node):
@@ -27,7 +27,7 @@ class JointStateMerger(Node):
 
     def __init__(self, **kwargs):
         super().__init__('fmtej_joint_state_merger', **kwargs)
-        ro = dict(read_only=True)
+        ro = {'read_only': True}
         self.declare_parameter('joint_names', list(JOINT_NAMES), ParameterDescriptor(
             description="the arm's joints, in the URDF's names", **ro))
         self.declare_parameter('rate_hz', 50.0, ParameterDescriptor(

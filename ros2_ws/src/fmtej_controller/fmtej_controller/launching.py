@@ -1,8 +1,11 @@
-"""What every fmtej launch file shares: launch's imports guarded, since the wheel environment
-has no launch or launch_ros (no PyPI wheels), and a description made of declared arguments and
-a function that returns the nodes they choose (``OpaqueFunction``, so the nodes can depend on
-the arguments' values). On a ROS 2 install this is the launch API itself; without it a launch
-file still imports, and asking it for its description says what to use instead.
+"""
+What every fmtej launch file shares.
+
+Launch's imports guarded, since the wheel environment has no launch or launch_ros (no PyPI wheels),
+and a description made of declared arguments and a function that returns the nodes they choose
+(``OpaqueFunction``, so the nodes can depend on the arguments' values). On a ROS 2 install this is
+the launch API itself; without it a launch file still imports, and asking it for its description
+says what to use instead.
 """
 
 from collections.abc import Callable, Mapping
@@ -27,8 +30,12 @@ def require_launch(alternative: str = '') -> None:
 
 def describe(arguments: Mapping[str, str], nodes: Callable[..., list[Any]],
              alternative: str = '') -> Any:
-    """The LaunchDescription that declares ``arguments`` ({name: default}) and starts what
-    ``nodes(context)`` returns; without launch, :func:`require_launch`'s error."""
+    """
+    Return the LaunchDescription of ``arguments`` and ``nodes``.
+
+    It declares ``arguments`` ({name: default}) and starts what ``nodes(context)`` returns; without
+    launch, :func:`require_launch`'s error.
+    """
     require_launch(alternative)
     return LaunchDescription(
         [DeclareLaunchArgument(name, default_value=value) for name, value in arguments.items()]

@@ -1,4 +1,5 @@
-"""Task-space control laws of the paper behind one interface (sections 3.1-3.2).
+"""
+Task-space control laws of the paper behind one interface (sections 3.1-3.2).
 
 Every law maps the measured joint state and the reference to active joint torques through the
 effective Jacobian transpose, ``tau_a = Ja~^T tau^`` (eq. 6), and differs only in the task force
@@ -73,7 +74,8 @@ class MeasurementError(ValueError):
 
 @dataclass(frozen=True)
 class LawConfig:
-    """Gains and the paper's open choices. Units: task in m, torques in N m, time in s.
+    """
+    Gains and the paper's open choices. Units: task in m, torques in N m, time in s.
 
     :param law: one of :data:`LAW_NAMES` or ``'mtej_i'`` (MTEJ with a fixed integrator of gain
         ki; ``mtej_i100``/``mtej_i250`` are the same law with the paper's two gains).
@@ -169,9 +171,9 @@ class LawConfig:
     def __post_init__(self):
         if self.law not in LAW_NAMES + ('mtej_i',):
             raise ControlConfigError(f'unknown law {self.law!r}; choose one of {LAW_NAMES}')
-        numbers = dict(kp=self.kp, kd=self.kd, ki=self.ki, e_max=self.e_max,
-                       de_max=self.de_max, filter_cutoff_hz=self.filter_cutoff_hz,
-                       dde_cutoff_hz=self.dde_cutoff_hz, ja_min=self.ja_min, dt=self.dt)
+        numbers = {'kp': self.kp, 'kd': self.kd, 'ki': self.ki, 'e_max': self.e_max,
+                   'de_max': self.de_max, 'filter_cutoff_hz': self.filter_cutoff_hz,
+                   'dde_cutoff_hz': self.dde_cutoff_hz, 'ja_min': self.ja_min, 'dt': self.dt}
         for name, value in numbers.items():
             if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
                 raise ControlConfigError(f'{name} must be a finite number >= 0, got {value!r}')
@@ -191,8 +193,8 @@ class LawConfig:
         if self.integral_form not in INTEGRAL_FORMS:
             raise ControlConfigError(f'integral_form must be one of {INTEGRAL_FORMS}, got '
                                      f'{self.integral_form!r}')
-        options = dict(memory_time_s=self.memory_time_s, rest_error_m=self.rest_error_m,
-                       rest_rate_mps=self.rest_rate_mps, rest_leak_s=self.rest_leak_s)
+        options = {'memory_time_s': self.memory_time_s, 'rest_error_m': self.rest_error_m,
+                   'rest_rate_mps': self.rest_rate_mps, 'rest_leak_s': self.rest_leak_s}
         for name, value in options.items():
             if (isinstance(value, bool) or not isinstance(value, (int, float))
                     or not math.isfinite(value) or value < 0):
@@ -218,27 +220,30 @@ RIG_OBSERVER = ObserverConfig(horizon_s=0.0015)
 """The observer of ``fmtej_rig``: predicts 1.5 ms ahead, the rig's nominal actuation delay
 (the ``rig`` plant preset's ``actuation_delay_s``, docs/plant.md); other settings default."""
 
-RIG_OPTIONS = dict(rate_discretisation='exact', integral_form='integral_of_gained_error',
-                   memory_time_s=0.01, memory_gain_limit=0.8, rest_error_m=0.00015,
-                   rest_rate_mps=0.002, rest_hysteresis=2.0, rest_leak_s=1.0,
-                   observer=RIG_OBSERVER)
+RIG_OPTIONS = {'rate_discretisation': 'exact', 'integral_form': 'integral_of_gained_error',
+               'memory_time_s': 0.01, 'memory_gain_limit': 0.8, 'rest_error_m': 0.00015,
+               'rest_rate_mps': 0.002, 'rest_hysteresis': 2.0, 'rest_leak_s': 1.0,
+               'observer': RIG_OBSERVER}
 """What ``fmtej_rig`` changes in the literal fuzzy MTEJ with integrator, each argued with the
 measurements behind it in docs/control-laws.md ('Through the rig's loop')."""
 
 _PRESETS: dict[str, dict[str, Any]] = {
-    'open_loop': dict(law='open_loop', ki=0.0, use_memory=False),
-    'tej': dict(law='tej', ki=0.0, use_memory=False),
-    'mtej': dict(law='mtej', ki=0.0),
-    'mtej_i100': dict(law='mtej_i100', ki=100.0),
-    'mtej_i250': dict(law='mtej_i250', ki=250.0),
-    'fmtej': dict(law='fmtej', ki=350.0),
-    'fmtej_rig': dict(law='fmtej', ki=350.0, **RIG_OPTIONS),
+    'open_loop': {'law': 'open_loop', 'ki': 0.0, 'use_memory': False},
+    'tej': {'law': 'tej', 'ki': 0.0, 'use_memory': False},
+    'mtej': {'law': 'mtej', 'ki': 0.0},
+    'mtej_i100': {'law': 'mtej_i100', 'ki': 100.0},
+    'mtej_i250': {'law': 'mtej_i250', 'ki': 250.0},
+    'fmtej': {'law': 'fmtej', 'ki': 350.0},
+    'fmtej_rig': {'law': 'fmtej', 'ki': 350.0, **RIG_OPTIONS},
 }
 
 
 def law_config(name: str, **overrides: Any) -> LawConfig:
-    """The configuration of a named law (Table 4 gains; :data:`VARIANT_NAMES` with their
-    options), with field overrides."""
+    """
+    Return the configuration of a named law, with field overrides.
+
+    Table 4 gains; :data:`VARIANT_NAMES` with their options.
+    """
     if name not in _PRESETS:
         raise ControlConfigError(f'unknown controller {name!r}; choose one of '
                                  f'{LAW_NAMES + VARIANT_NAMES}')
@@ -261,7 +266,8 @@ def fuzzy_tuned_gains(d1: float, d2: float, ki: float, kd: float) -> tuple[float
 
 def task_force(e: float, de: float, integral: float, tau_prev: float, kp: float, kd: float,
                ki: float, kt: float) -> float:
-    """tau^ = kP e + kD e' + kI int e dt + kt tau^_{t-dt} for one task coordinate.
+    """
+    tau^ = kP e + kD e' + kI int e dt + kt tau^_{t-dt} for one task coordinate.
 
     Eq. (12) with the fuzzy gains of eq. (13) substituted for kD and kI; eq. (11) with fixed
     gains; eq. (9) with ki = 0; TEJ with ki = kt = 0.
@@ -270,7 +276,8 @@ def task_force(e: float, de: float, integral: float, tau_prev: float, kp: float,
 
 
 def sampled_damping_gain(kd: float, inertia: float, dt: float) -> float:
-    """The damping gain for a force held over dt: ``(H^/dt) (1 - exp(-kd dt / H^))`` (N s/m).
+    """
+    Return the damping gain for a force held over dt: ``(H^/dt) (1 - exp(-kd dt / H^))`` (N s/m).
 
     A free task-space inertia H^ (eq. 8) under the continuous damper kd slows from v to
     v exp(-kd dt / H^) in dt; this is the gain whose force, computed from v and held over dt
@@ -286,7 +293,8 @@ def sampled_damping_gain(kd: float, inertia: float, dt: float) -> float:
 
 def continuous_memory(memory: float, p: float, kt: float, dt: float,
                       time_constant: float) -> float:
-    """The memory term of eq. (9) in continuous time: ``T M' = kt (P + M) - M`` over dt.
+    """
+    Return the memory term of eq. (9) in continuous time: ``T M' = kt (P + M) - M`` over dt.
 
     Eq. (9) adds ``M_k = kt tau^_{k-1} = kt (P_{k-1} + M_{k-1})`` per control step, so what it
     does per second grows with the control rate. With a time constant T the same update is
@@ -354,7 +362,8 @@ def check_transpose_arm(arm: PlanarArm, jacobian: str) -> None:
 def measure_task(arm: PlanarArm, jacobian: str, q: Sequence[float], qd: Sequence[float]
                  ) -> tuple[list[float], list[float], tuple[float, ...], tuple[float, ...],
                             Sequence[Sequence[float]], float]:
-    """Validated joint state and the task terms every law starts from.
+    """
+    Return the validated joint state and the task terms every law starts from.
 
     :param jacobian: ``'model'`` (eq. 5) or ``'mass_free'``.
     :returns: (q, qd) as float lists, task coordinates x (m values), task Jacobian J (flat
@@ -380,7 +389,7 @@ def measure_task(arm: PlanarArm, jacobian: str, q: Sequence[float], qd: Sequence
 
 def task_error(x_d: Sequence[float], xd_d: Sequence[float], xs: Sequence[float],
                J: Sequence[float], qd: Sequence[float]) -> tuple[list[float], list[float]]:
-    """e = x_d - x and e' = x_d' - J q' per task coordinate (m, m/s); J flat m*n."""
+    """Return e = x_d - x and e' = x_d' - J q' per task coordinate (m, m/s); J flat m*n."""
     n = len(qd)
     e, de = [], []
     for i, x in enumerate(xs):
@@ -394,7 +403,8 @@ def task_error(x_d: Sequence[float], xd_d: Sequence[float], xs: Sequence[float],
 
 def actuate(ja: Sequence[Sequence[float]], tau_hat: Sequence[float], limit: float, alpha: float,
             filtered: list[float]) -> tuple[list[float], list[float]]:
-    """Joint command from a task force: eq. (6), saturation at +-limit, then the low-pass.
+    """
+    Joint command from a task force: eq. (6), saturation at +-limit, then the low-pass.
 
     ``filtered`` (a values) is the filter state, updated in place. Returns (tau, tau_raw).
     """
@@ -407,7 +417,8 @@ def actuate(ja: Sequence[Sequence[float]], tau_hat: Sequence[float], limit: floa
 
 @dataclass(slots=True)
 class ControlOutput:
-    """What one control step produced.
+    """
+    What one control step produced.
 
     :param tau: commanded torque of each active joint after saturation and filter (N m).
     :param tau_raw: torque before saturation and filter (N m).
@@ -427,7 +438,8 @@ class ControlOutput:
 
 
 class TaskSpaceController:
-    """The paper's controllers (open loop, TEJ, MTEJ, MTEJ+I, fuzzy MTEJ+I) for one arm.
+    """
+    The paper's controllers (open loop, TEJ, MTEJ, MTEJ+I, fuzzy MTEJ+I) for one arm.
 
     Call :meth:`compute` once per control period with the measured joint state; the controller
     keeps its own state (integral, tau^ memory, e' history, filter) and :meth:`reset` clears it.
@@ -444,7 +456,8 @@ class TaskSpaceController:
         self.reset()
 
     def retune(self, config: LawConfig) -> None:
-        """Switch to ``config`` (same arm) keeping the state: integral, memory, filters.
+        """
+        Switch to ``config`` (same arm) keeping the state: integral, memory, filters.
 
         This is how a node applies a live gain change without a bump.
         """
@@ -469,7 +482,7 @@ class TaskSpaceController:
         return self.config.law
 
     def with_config(self, **changes: Any) -> 'TaskSpaceController':
-        """A new controller for the same arm with some configuration fields changed."""
+        """Return a new controller for the same arm with some configuration fields changed."""
         return TaskSpaceController(self.arm, replace(self.config, **changes))
 
     def reset(self) -> None:
@@ -485,9 +498,12 @@ class TaskSpaceController:
 
     def _optioned_step(self, q, qd, ja, e, de, dt, alpha_dde, integrate, degenerate,
                        d1s, d2s, kis, kds, kts, icmd, tau_hat):
-        """The task force with the loop options of :class:`LawConfig` (rate discretisation,
-        integral form, continuous or bounded memory, rest band and its leak); fills the output
-        lists."""
+        """
+        Return the task force with the loop options of :class:`LawConfig`; fill the output lists.
+
+        Those options: rate discretisation, integral form, continuous or bounded memory, rest band
+        and its leak.
+        """
         cfg, arm = self.config, self.arm
         m = arm.m
         dde, integral, de_prev = self._dde, self._integral, self._de_prev
@@ -546,7 +562,8 @@ class TaskSpaceController:
 
     def compute(self, q: Sequence[float], qd: Sequence[float], reference: Reference,
                 dt: float | None = None) -> ControlOutput:
-        """One control step.
+        """
+        One control step.
 
         :param q: measured joint angles, n values (rad), active and passive.
         :param qd: measured joint rates, n values (rad/s).
@@ -628,5 +645,9 @@ class TaskSpaceController:
 
 
 def make_controller(arm: PlanarArm, name: str, **overrides: Any) -> TaskSpaceController:
-    """A :class:`TaskSpaceController` for a named law with the paper's gains and overrides."""
+    """
+    Return a :class:`TaskSpaceController` for a named law.
+
+    It has the paper's gains and overrides.
+    """
     return TaskSpaceController(arm, law_config(name, **overrides))

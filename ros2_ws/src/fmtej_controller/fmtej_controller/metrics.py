@@ -1,4 +1,5 @@
-"""Performance metrics of one closed-loop run, and a Markdown table comparing controllers.
+"""
+Performance metrics of one closed-loop run, and a Markdown table comparing controllers.
 
 All inputs are sampled time series: ``t`` (s, strictly increasing), the task error
 ``e = y_des - y`` (m), the applied joint torque ``tau`` (N m) and, optionally, the commanded
@@ -109,7 +110,8 @@ def _time_mean(t: np.ndarray, x: np.ndarray) -> float:
 
 
 def _settling_time(t: np.ndarray, deviation: np.ndarray, band: float) -> float | None:
-    """Time from ``t[0]`` until ``deviation`` (N,) enters ``[0, band]`` for good.
+    """
+    Time from ``t[0]`` until ``deviation`` (N,) enters ``[0, band]`` for good.
 
     The crossing between the last sample outside the band and the next one is interpolated
     linearly, so the result does not depend on the sample grid to first order. Returns 0 if
@@ -130,9 +132,11 @@ def check_metric_options(duration: float, transient_s: float = 1.0,
                          final_window_s: float = 2.0, settle_band_percent: float = 2.0,
                          settle_band_abs_m: float = 0.001, torque_window_s: float = 10.0
                          ) -> tuple[float, float, float, float, float]:
-    """The metric options of :func:`compute_metrics` as floats, checked against a run of
-    ``duration`` seconds (its series' span, t[-1] - t[0]); a scenario checks them with this
-    before it runs.
+    """
+    Return the metric options of :func:`compute_metrics` as floats.
+
+    They are checked against a run of ``duration`` seconds (its series' span, t[-1] - t[0]); a
+    scenario checks them with this before it runs.
 
     :raises MetricsError: an option that is not a number in its range, or a window that does
         not fit in the run.
@@ -174,7 +178,8 @@ def compute_metrics(t: Any, e: Any, tau: Any, *, y: Any = None, y_des: Any = Non
                     settle_band_percent: float = 2.0, settle_band_abs_m: float = 0.001,
                     torque_limit: Any = None, tau_cmd: Any = None,
                     torque_window_s: float = 10.0) -> dict[str, float | None]:
-    """Compute the performance metrics of one run.
+    """
+    Compute the performance metrics of one run.
 
     :param t: sample times, shape (N,), s, strictly increasing, N >= 2.
     :param e: task error ``y_des - y``, shape (N,), m.
@@ -419,7 +424,8 @@ _TORQUE_WINDOW_COLUMNS = ('torque_std_nm', 'torque_chatter_nm_per_s', 'torque_at
 
 
 def _window_header(rows: Mapping[str, Mapping[str, Any]], header: str) -> str:
-    """Put the torque-quality window start into the header when every row used the same one.
+    """
+    Put the torque-quality window start into the header when every row used the same one.
 
     ``'torque std (N m)'`` becomes ``'torque std t>10 s (N m)'``.
     """
@@ -432,7 +438,8 @@ def _window_header(rows: Mapping[str, Mapping[str, Any]], header: str) -> str:
 
 
 def summary_table(rows: Mapping[str, Mapping[str, Any]]) -> str:
-    """Markdown table comparing runs, one row per controller.
+    """
+    Markdown table comparing runs, one row per controller.
 
     :param rows: controller name -> metrics dict from :func:`compute_metrics` (missing keys
         and ``None`` values are shown as '-'). Rows keep the mapping's order.

@@ -1,4 +1,5 @@
-"""The ``main()`` of every fmtej node: init, spin, clean shutdown (demos' Jazzy idiom).
+"""
+The ``main()`` of every fmtej node: init, spin, clean shutdown (demos' Jazzy idiom).
 
 Every node started this way has a read-only ``executor`` parameter choosing what spins it:
 ``auto`` (the default), ``single_threaded``, ``multi_threaded`` or ``events``
@@ -23,7 +24,7 @@ EXECUTORS = ('auto', 'single_threaded', 'multi_threaded', 'events')
 
 
 def make_executor(name, use_sim_time=False):
-    """The executor called ``name`` (one of :data:`EXECUTORS`)."""
+    """Return the executor called ``name`` (one of :data:`EXECUTORS`)."""
     if name == 'auto':
         name = 'single_threaded'
     if name == 'single_threaded':
@@ -40,9 +41,12 @@ def make_executor(name, use_sim_time=False):
 
 
 def diagnostics_message(node, name, message, values, level=None):
-    """A DiagnosticArray stamped now with one status ``name`` (hardware_id ``fmtej``) whose
-    values are ``{key: value}`` (floats printed with 6 significant digits); ``level`` a
-    DiagnosticStatus level, OK by default."""
+    """
+    Return a DiagnosticArray stamped now with one status ``name`` (hardware_id ``fmtej``).
+
+    Its values are ``{key: value}`` (floats printed with 6 significant digits); ``level`` a
+    DiagnosticStatus level, OK by default.
+    """
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     status = DiagnosticStatus(
         level=DiagnosticStatus.OK if level is None else level, name=name, hardware_id='fmtej',
@@ -55,11 +59,15 @@ def diagnostics_message(node, name, message, values, level=None):
 
 
 def effort_command(node, msg):
-    """The torque (N m) of an ``effort_controller/commands`` message, or None after a throttled
-    warning when it is not exactly one finite number: what the plant and the drive accept.
+    """
+    Return the torque (N m) of an ``effort_controller/commands`` message.
+
+    Return None after a throttled warning when it is not exactly one finite number: what the plant
+    and the drive accept.
 
     The length is checked first and only it is formatted: a 100 000-element command is
-    refused as cheaply as a short one."""
+    refused as cheaply as a short one.
+    """
     count = len(msg.data)
     if count != 1:
         node.get_logger().warn(f'ignoring an effort command of {count} values: need one '
@@ -74,9 +82,12 @@ def effort_command(node, msg):
 
 
 def declare_parameters(node, specs, read_only=False):
-    """Declare the node parameters of :func:`fmtej_controller.parameters.parameter_specs`:
-    each with its default, description and range (floats get a floating-point range, ints an
-    integer range); the configuration dataclass stays the only place they are written."""
+    """
+    Declare the node parameters of :func:`fmtej_controller.parameters.parameter_specs`.
+
+    Each with its default, description and range (floats get a floating-point range, ints an
+    integer range); the configuration dataclass stays the only place they are written.
+    """
     from rcl_interfaces.msg import FloatingPointRange, IntegerRange
     for spec in specs:
         descriptor = ParameterDescriptor(description=spec.description,
@@ -95,9 +106,12 @@ def declare_parameters(node, specs, read_only=False):
 
 
 def refuse_use_sim_time_changes(node):
-    """Make ``use_sim_time`` fixed once the node runs: switching clocks under a running timer
-    stopped its commands and diagnostics without a word (its timers, stamps and the
-    watchdog's bookkeeping all follow the clock it started with)."""
+    """
+    Make ``use_sim_time`` fixed once the node runs.
+
+    Switching clocks under a running timer stopped its commands and diagnostics without a word (its
+    timers, stamps and the watchdog's bookkeeping all follow the clock it started with).
+    """
     from rcl_interfaces.msg import SetParametersResult
 
     def refuse(params):
@@ -112,7 +126,8 @@ def refuse_use_sim_time_changes(node):
 
 
 def run_node(node_class, args=None):
-    """Create ``node_class()``, spin it until Ctrl-C or shutdown, then destroy and shut down.
+    """
+    Create ``node_class()``, spin it until Ctrl-C or shutdown, then destroy and shut down.
 
     A ``ValueError`` from the node's construction (a bad parameter) ends the process with
     status 2 and its message, not a traceback. An error while it spins is a fault of the

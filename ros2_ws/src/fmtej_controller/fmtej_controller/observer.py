@@ -1,4 +1,5 @@
-"""A model-based state observer for sampled, delayed joint measurements (pure, no ROS).
+"""
+A model-based state observer for sampled, delayed joint measurements (pure, no ROS).
 
 On the rig the controller never sees the arm as it is now: the shoulder encoder reaches it a
 few milliseconds after the drive read it, the elbow angle tens of milliseconds after the
@@ -38,7 +39,8 @@ class ObserverConfigError(ValueError):
 
 @dataclass(frozen=True)
 class ObserverConfig:
-    """Settings of :class:`StateObserver`.
+    """
+    Settings of :class:`StateObserver`.
 
     The corrections are time constants, not per-sample gains, so that the observer filters the
     same whatever the sensor's rate: a sample taken dt after the previous one of its joint
@@ -93,15 +95,19 @@ class ObserverConfig:
 
 
 def correction_share(dt: float, tau: float) -> float:
-    """Share of an innovation taken in after dt seconds with time constant tau (s): 1 for
-    tau = 0 (trust the sample), else ``1 - exp(-dt / tau)``."""
+    """
+    Return the share of an innovation taken in after dt seconds with time constant tau (s).
+
+    It is 1 for tau = 0 (trust the sample), else ``1 - exp(-dt / tau)``.
+    """
     if tau <= 0.0:
         return 1.0
     return -math.expm1(-dt / tau) if dt > 0.0 else 0.0
 
 
 class StateObserver:
-    """Joint state of ``arm`` at the instant the next command acts, from delayed samples.
+    """
+    Joint state of ``arm`` at the instant the next command acts, from delayed samples.
 
     :param arm: the controller's model (:class:`fmtej_controller.arm.PlanarArm`).
     :param config: :class:`ObserverConfig`.
@@ -140,9 +146,12 @@ class StateObserver:
     # --- inputs ----------------------------------------------------------------------------
 
     def command(self, u: Sequence[float], t: float) -> None:
-        """The command ``u`` (N m per active joint) computed at ``t`` (s); it acts from
-        ``t + horizon_s``. One equal to the last is no change and is not kept (the model's
-        integration is then not split at it)."""
+        """
+        Take the command ``u`` (N m per active joint) computed at ``t`` (s).
+
+        It acts from ``t + horizon_s``. One equal to the last is no change and is not kept (the
+        model's integration is then not split at it).
+        """
         u = list(u)
         last = self._commands[-1][1] if self._commands else self._u0
         if u != last:
@@ -150,7 +159,11 @@ class StateObserver:
 
     def sample(self, joints: Sequence[int], q: Sequence[float], qd: Sequence[float],
                stamp: float) -> None:
-        """A measurement of ``joints`` (indices) taken at ``stamp`` (s): q (rad), qd (rad/s)."""
+        """
+        Add a measurement of ``joints`` (indices) taken at ``stamp`` (s).
+
+        q (rad), qd (rad/s).
+        """
         for j in joints:
             self._latest[j] = max(self._latest[j], stamp)
         if self._anchor_x is None:
@@ -182,7 +195,7 @@ class StateObserver:
     # --- the estimate ----------------------------------------------------------------------
 
     def _command_at(self, t):
-        """The command acting at ``t`` and the time the next one starts (inf: none)."""
+        """Return the command acting at ``t`` and the time the next one starts (inf: none)."""
         u, nxt = self._u0, math.inf
         for when, cmd in self._commands:
             if when <= t:
@@ -193,7 +206,7 @@ class StateObserver:
         return u, nxt
 
     def _propagate(self, x, d, t0, t1):
-        """The model state at t1 from x at t0 under the commands and disturbance d."""
+        """Return the model state at t1 from x at t0 under the commands and disturbance d."""
         arm, h_max, visc = self.arm, self.config.model_step_s, self._viscous
         active = self._active_index
         t = t0
@@ -258,9 +271,12 @@ class StateObserver:
             self._u0 = commands.popleft()[1]
 
     def estimate(self, now: float) -> tuple[list[float], list[float]] | None:
-        """The joint state (q, qd) predicted to ``now + horizon_s``, or None before every
-        joint has been sampled once, and when ``now`` lies more than ``max_gap_s`` from the
-        anchor (the caller then has only the samples themselves)."""
+        """
+        Return the joint state (q, qd) predicted to ``now + horizon_s``.
+
+        None before every joint has been sampled once, and when ``now`` lies more than
+        ``max_gap_s`` from the anchor (the caller then has only the samples themselves).
+        """
         if self._anchor_x is None:
             return None
         if abs(now + self.config.horizon_s - self._anchor_t) > self.config.max_gap_s:
@@ -278,5 +294,5 @@ class StateObserver:
 
     @property
     def disturbance(self) -> list[float]:
-        """The torque disturbance estimate per active joint (N m)."""
+        """Return the torque disturbance estimate per active joint (N m)."""
         return list(self._d)

@@ -1,4 +1,5 @@
-"""Settings described once: dataclass fields that carry their node parameter (pure, no ROS).
+"""
+Settings described once: dataclass fields that carry their node parameter (pure, no ROS).
 
 A configuration dataclass (:class:`fmtej_controller.laws.LawConfig`,
 :class:`fmtej_controller.faulhaber.MotorModel`) is the only place a setting's default lives. A
@@ -21,6 +22,7 @@ ARM_PARAMETERS = (('link_lengths_m', 'lengths'), ('link_com_m', 'com'),
 
 class ParameterSpec(NamedTuple):
     """One node parameter of a configuration field."""
+
     name: str            # the node parameter
     field: str           # the dataclass field it sets
     default: Any         # the field's value in the configuration it was listed from
@@ -33,7 +35,8 @@ class ParameterSpec(NamedTuple):
 def described(default: Any, description: str, *, unit: str = '', low: float | None = None,
               high: float | None = None, parameter: str | None = None,
               read_only: bool = False) -> Any:
-    """A dataclass field with ``default``, described for a node parameter.
+    """
+    Return a dataclass field with ``default``, described for a node parameter.
 
     :param description: what it is (the unit is added in parentheses).
     :param low: the node's lowest accepted value, ``high`` the highest (the dataclass's own
@@ -47,8 +50,12 @@ def described(default: Any, description: str, *, unit: str = '', low: float | No
 
 
 def parameter_specs(config: Any) -> tuple[ParameterSpec, ...]:
-    """The node parameters of a configuration (an instance: its values are the defaults, or
-    a class: the fields' defaults), in field order: every field made with :func:`described`."""
+    """
+    Return the node parameters of a configuration, in field order.
+
+    The configuration is an instance (its values are the defaults) or a class (the fields'
+    defaults); every field made with :func:`described`.
+    """
     out = []
     for f in dataclasses.fields(config):
         if 'description' not in f.metadata:

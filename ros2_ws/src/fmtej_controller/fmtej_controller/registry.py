@@ -1,4 +1,5 @@
-"""Every controller by name: the paper's laws and the neural-network baseline of section 5.
+"""
+Every controller by name: the paper's laws and the neural-network baseline of section 5.
 
 The runner, the benchmarks and (later) the controller node build controllers only through
 :func:`controller_config` and :func:`build_controller`, so a new law plugs in here once.
@@ -8,7 +9,7 @@ import dataclasses
 from typing import Any, TYPE_CHECKING
 
 from fmtej_controller.arm import PlanarArm
-from fmtej_controller.laws import (ControlConfigError, LAW_NAMES, law_config, LawConfig,
+from fmtej_controller.laws import (ControlConfigError, law_config, LAW_NAMES, LawConfig,
                                    TaskSpaceController, VARIANT_NAMES)
 
 if TYPE_CHECKING:
@@ -28,7 +29,7 @@ def _ann():
 
 
 def config_class(name: str) -> 'type[LawConfig] | type[AnnConfig]':
-    """The configuration dataclass of controller ``name``."""
+    """Return the configuration dataclass of controller ``name``."""
     if name == 'ann':
         return _ann().AnnConfig
     if name in LAW_NAMES + VARIANT_NAMES:
@@ -42,7 +43,7 @@ def config_fields(name: str) -> set[str]:
 
 
 def controller_config(name: str, **overrides: Any) -> Any:
-    """The configuration of a named controller with the paper's values, plus overrides."""
+    """Return the configuration of a named controller with the paper's values, plus overrides."""
     if config_class(name) is LawConfig:
         return law_config(name, **overrides)
     return _ann().ann_config(**overrides)
@@ -50,7 +51,7 @@ def controller_config(name: str, **overrides: Any) -> Any:
 
 def build_controller(arm: PlanarArm, config: 'LawConfig | AnnConfig'
                      ) -> 'TaskSpaceController | AdaptiveNeuralController':
-    """A controller object (``reset()``, ``compute(q, qd, reference)``) for ``config``."""
+    """Build a controller object (``reset()``, ``compute(q, qd, reference)``) for ``config``."""
     if isinstance(config, LawConfig):
         return TaskSpaceController(arm, config)
     ann = _ann()

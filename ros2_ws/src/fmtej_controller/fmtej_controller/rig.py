@@ -1,4 +1,5 @@
-"""The rig's arm, read from its URDF: the one file that holds its mechanical numbers (pure).
+"""
+The rig's arm, read from its URDF: the one file that holds its mechanical numbers (pure).
 
 ``urdf/fmtej_arm.urdf`` is what robot_state_publisher and RViz draw; the controller node's
 default arm model (its ``link_*`` parameters) and the simulator's ``rig`` preset
@@ -30,9 +31,13 @@ class UrdfError(ValueError):
 
 
 def urdf_path() -> Path:
-    """The arm's URDF: beside the sources (``<package>/urdf``), or in the install's share
-    folder (``<prefix>/lib/pythonX.Y/site-packages/fmtej_controller`` ->
-    ``<prefix>/share/fmtej_controller/urdf``, colcon's and apt's layout)."""
+    """
+    Return the arm's URDF path.
+
+    It lies beside the sources (``<package>/urdf``), or in the install's share folder
+    (``<prefix>/lib/pythonX.Y/site-packages/fmtej_controller`` ->
+    ``<prefix>/share/fmtej_controller/urdf``, colcon's and apt's layout).
+    """
     here = Path(__file__).parent
     candidates = (here.parent / 'urdf' / URDF_NAME,
                   here.parents[3] / 'share' / 'fmtej_controller' / 'urdf' / URDF_NAME
@@ -58,8 +63,12 @@ def _floats(element, attribute, where, count=None):
 
 
 def _chain_elements(text):
-    """({name: joint element}, {name: link element}) of a URDF's text, every joint and link
-    of :data:`CHAIN` present; a :class:`UrdfError` for bad XML or a missing one."""
+    """
+    Return ({name: joint element}, {name: link element}) of a URDF's text.
+
+    Every joint and link of :data:`CHAIN` present; a :class:`UrdfError` for bad XML or a missing
+    one.
+    """
     try:
         root = ET.fromstring(text)
     except ET.ParseError as exc:
@@ -74,8 +83,12 @@ def _chain_elements(text):
 
 
 def arm_fields_from_urdf(text: str) -> dict[str, tuple[float, ...]]:
-    """{lengths, com, masses, inertias} of :class:`fmtej_controller.arm.PlanarArm` from the
-    text of the arm's URDF; a :class:`UrdfError` naming what is missing or not planar."""
+    """
+    Return {lengths, com, masses, inertias} of :class:`fmtej_controller.arm.PlanarArm`.
+
+    They come from the text of the arm's URDF; a :class:`UrdfError` naming what is missing or not
+    planar.
+    """
     joints, links = _chain_elements(text)
     out: dict[str, list[float]] = {'lengths': [], 'com': [], 'masses': [], 'inertias': []}
     for joint, link, nxt in CHAIN:
@@ -102,9 +115,13 @@ def arm_fields_from_urdf(text: str) -> dict[str, tuple[float, ...]]:
 
 
 def joint_fields_from_urdf(text: str) -> dict[str, tuple[float, ...]]:
-    """{viscous, coulomb} per joint (N m s/rad, N m) from the joints' ``<dynamics damping
-    friction>`` and {torque_limit} of the driven joint (N m) from its ``<limit effort>``: the
-    simulator's friction and saturation of the rig (its ``rig`` preset)."""
+    """
+    Return the rig's friction and saturation from the URDF's joints.
+
+    {viscous, coulomb} per joint (N m s/rad, N m) from the joints' ``<dynamics damping friction>``
+    and {torque_limit} of the driven joint (N m) from its ``<limit effort>``: the simulator's
+    friction and saturation of the rig (its ``rig`` preset).
+    """
     joints, _ = _chain_elements(text)
     viscous, coulomb = [], []
     for joint, _, _ in CHAIN:
@@ -118,26 +135,32 @@ def joint_fields_from_urdf(text: str) -> dict[str, tuple[float, ...]]:
 
 @functools.lru_cache(maxsize=1)
 def _rig_urdf() -> str:
-    """The text of :func:`urdf_path`'s URDF, read once."""
+    """Return the text of :func:`urdf_path`'s URDF, read once."""
     return urdf_path().read_text(encoding='utf-8')
 
 
 @functools.lru_cache(maxsize=1)
 def rig_joint_fields() -> dict[str, tuple[float, ...]]:
-    """The rig's joint friction and torque limit of :func:`urdf_path`'s URDF
-    (:func:`joint_fields_from_urdf`)."""
+    """
+    Return the rig's joint friction and torque limit of :func:`urdf_path`'s URDF.
+
+    It uses :func:`joint_fields_from_urdf`.
+    """
     return joint_fields_from_urdf(_rig_urdf())
 
 
 @functools.lru_cache(maxsize=1)
 def rig_arm_fields() -> dict[str, tuple[float, ...]]:
-    """The rig's arm of :func:`urdf_path`'s URDF (:func:`arm_fields_from_urdf`)."""
+    """Return the rig's arm of :func:`urdf_path`'s URDF (:func:`arm_fields_from_urdf`)."""
     return arm_fields_from_urdf(_rig_urdf())
 
 
 def shoulder_limits_from_urdf(text: str) -> JointLimits:
-    """The driven joint's soft limits (rad, rad/s) from its ``<limit lower upper velocity>``:
-    what the drive node enforces (:func:`fmtej_controller.safety.limited_torque`)."""
+    """
+    Return the driven joint's soft limits (rad, rad/s) from its ``<limit lower upper velocity>``.
+
+    They are what the drive node enforces (:func:`fmtej_controller.safety.limited_torque`).
+    """
     joints, _ = _chain_elements(text)
     joint = CHAIN[0][0]
     limit = joints[joint].find('limit')
@@ -151,6 +174,9 @@ def shoulder_limits_from_urdf(text: str) -> JointLimits:
 
 @functools.lru_cache(maxsize=1)
 def rig_shoulder_limits() -> JointLimits:
-    """The rig's shoulder limits of :func:`urdf_path`'s URDF
-    (:func:`shoulder_limits_from_urdf`)."""
+    """
+    Return the rig's shoulder limits of :func:`urdf_path`'s URDF.
+
+    It uses :func:`shoulder_limits_from_urdf`.
+    """
     return shoulder_limits_from_urdf(_rig_urdf())

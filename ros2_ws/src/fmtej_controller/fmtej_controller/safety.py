@@ -1,4 +1,5 @@
-"""What keeps the shoulder's motor safe whatever the controller asks (pure, no ROS; issue #15).
+"""
+What keeps the shoulder's motor safe whatever the controller asks (pure, no ROS; issue #15).
 
 - :class:`JointLimits`, read from the rig's URDF (the ``<limit>`` of the shoulder joint, the one
   source of those numbers), and :func:`limited_torque`: beyond a position limit a torque that
@@ -20,7 +21,8 @@ class LimitsError(ValueError):
 
 @dataclass(frozen=True)
 class JointLimits:
-    """Soft limits of one joint.
+    """
+    Soft limits of one joint.
 
     :param lower: lowest position (rad).
     :param upper: highest position (rad), > lower.
@@ -43,9 +45,12 @@ class JointLimits:
 
 
 def shoulder_limits(positions: Sequence[float], velocity: float) -> JointLimits:
-    """The :class:`JointLimits` of the node parameters ``position_limits_rad`` ([lower, upper])
-    and ``velocity_limit_radps`` (the drive node's and the controller node's); a
-    :class:`LimitsError` names them."""
+    """
+    Return the :class:`JointLimits` of the node parameters.
+
+    They are ``position_limits_rad`` ([lower, upper]) and ``velocity_limit_radps`` (the drive
+    node's and the controller node's); a :class:`LimitsError` names them.
+    """
     try:
         if len(positions) != 2:
             raise LimitsError(f'two values [lower, upper] are needed, got {list(positions)}')
@@ -56,9 +61,13 @@ def shoulder_limits(positions: Sequence[float], velocity: float) -> JointLimits:
 
 def limited_torque(tau: float, position: float, velocity: float,
                    limits: JointLimits) -> tuple[float, str | None]:
-    """The torque (N m) the motor may make at the measured ``position`` (rad) and ``velocity``
-    (rad/s), and why it was zeroed (None when it passes): ``tau`` unless it pushes beyond a
-    position limit or speeds the joint up beyond the velocity limit."""
+    """
+    Return the torque (N m) the motor may make and why it was zeroed.
+
+    At the measured ``position`` (rad) and ``velocity`` (rad/s); the reason is None when it passes.
+    The torque is ``tau`` unless it pushes beyond a position limit or speeds the joint up beyond
+    the velocity limit.
+    """
     if position >= limits.upper and tau > 0.0:
         return 0.0, f'position {position:.3f} rad at the upper limit {limits.upper:g} rad'
     if position <= limits.lower and tau < 0.0:
@@ -70,8 +79,7 @@ def limited_torque(tau: float, position: float, velocity: float,
 
 
 class EStop:
-    """A latching emergency stop: :meth:`engage` from any source, :meth:`reset` only on purpose.
-    """
+    """A latching emergency stop: :meth:`engage` from any source, :meth:`reset` only on purpose."""
 
     def __init__(self) -> None:
         self.engaged = False

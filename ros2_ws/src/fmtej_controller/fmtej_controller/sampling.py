@@ -1,5 +1,7 @@
-"""How a controller steps on sampled, delayed measurements: the rule the controller node and
-the offline runner share (pure code, no ROS).
+"""
+How a controller steps on sampled, delayed measurements.
+
+It is the rule the controller node and the offline runner share (pure code, no ROS).
 
 The law steps once per fresh sample of the active joints (a new stamp), not at every timer
 tick: a timer faster than the drive would otherwise feed the law repeated samples, and its e''
@@ -26,32 +28,48 @@ def time_to_ns(t: float) -> int:
 
 
 def ns_to_time(ns: int) -> float:
-    """Integer nanoseconds as seconds: the one conversion the controller node (stamps and its
-    clock) and the offline runner (its ticks and sample stamps) share, so that a graph in
-    lockstep computes from the very same floats as the offline run."""
+    """
+    Return integer nanoseconds as seconds.
+
+    It is the one conversion the controller node (stamps and its clock) and the offline runner (its
+    ticks and sample stamps) share, so that a graph in lockstep computes from the very same floats
+    as the offline run.
+    """
     return ns * 1e-9
 
 
 def at_stamp_resolution(t: float) -> float:
-    """Seconds rounded to whole nanoseconds, as a ROS stamp or clock carries them (the offline
-    runner's times, so that it computes from the floats the controller node reads)."""
+    """
+    Return seconds rounded to whole nanoseconds, as a ROS stamp or clock carries them.
+
+    Used for the offline runner's times, so that it computes from the floats the controller node
+    reads.
+    """
     return ns_to_time(time_to_ns(t))
 
 
 def stamp_to_ns(stamp: Any) -> int:
-    """A ROS stamp (``sec``, ``nanosec``) as integer nanoseconds (plain ints, also from the
-    numpy fields of a deserialised bag message, where ``sec * 10**9`` would overflow)."""
+    """
+    Return a ROS stamp (``sec``, ``nanosec``) as integer nanoseconds.
+
+    Plain ints, also from the numpy fields of a deserialised bag message, where ``sec * 10**9``
+    would overflow.
+    """
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
 class SampleRefused(ValueError):
-    """A sample the law must not step on (stamps that do not advance, or jump); the message
-    says what was wrong. The caller commands zero and says why."""
+    """
+    A sample the law must not step on (stamps that do not advance, or jump).
+
+    The message says what was wrong. The caller commands zero and says why.
+    """
 
 
 def step_dt(period: float, now: float, last_step: float | None, sample: float | None = None,
             last_sample: float | None = None) -> float:
-    """The dt (s) a control step integrates over.
+    """
+    Return the dt (s) a control step integrates over.
 
     The elapsed time, not the nominal period: a timer that drops a tick (sim time on a busy
     machine does) must still integrate over the time that passed; a gap is bounded by the
@@ -69,7 +87,8 @@ def step_dt(period: float, now: float, last_step: float | None, sample: float | 
 
 
 class SampledController:
-    """A controller as the loop runs it: timestamped samples in, one law step per fresh sample.
+    """
+    A controller as the loop runs it: timestamped samples in, one law step per fresh sample.
 
     The one place where the offline runner (:func:`fmtej_sim.experiment.run_closed_loop`) and
     the controller node decide when the law steps and on what:
@@ -126,7 +145,7 @@ class SampledController:
 
     def observe(self, joints: Sequence[int], q: Sequence[float], qd: Sequence[float],
                 stamp: float) -> None:
-        """A delivered sample of ``joints`` (indices) taken at ``stamp`` (s)."""
+        """Record a delivered sample of ``joints`` (indices) taken at ``stamp`` (s)."""
         for j, qj, qdj in zip(joints, q, qd):
             self.q[j], self.qd[j], self.stamps[j] = qj, qdj, stamp
         if self.observer is not None:
@@ -139,7 +158,7 @@ class SampledController:
         return None if None in stamps else min(stamps)
 
     def due(self) -> bool:
-        """True when every joint has been heard from and a fresh active sample has come."""
+        """Return True when every joint has been heard from and a fresh active sample has come."""
         stamp = self.active_stamp
         if None in self.stamps or stamp == self._refused:
             return False
@@ -147,7 +166,8 @@ class SampledController:
 
     def step(self, now: float, reference_at: 'Callable[[float], Reference]',
              max_dt: float = math.inf) -> 'ControlOutput':
-        """One law step at ``now`` (s); ``reference_at(t)`` gives (x_d, x_d', x_d'') at t.
+        """
+        One law step at ``now`` (s); ``reference_at(t)`` gives (x_d, x_d', x_d'') at t.
 
         :param max_dt: the longest time the law may integrate over in one step (s): the stale
             timeout. A sample further from the last one than that is refused.
@@ -189,17 +209,18 @@ class SampledController:
         return out
 
     def commanded(self, tau: Sequence[float], now: float) -> None:
-        """A command sent at ``now`` without a law step (a hold's zero)."""
+        """Record a command sent at ``now`` without a law step (a hold's zero)."""
         if self.observer is not None:
             self.observer.command(tau, now)
 
     def restart(self) -> None:
-        """The next step is a first one (dt = the period): after a hold."""
+        """Make the next step a first one (dt = the period): after a hold."""
         self._last_stamp = self._last_step = None
 
 
 class InputWindow(NamedTuple):
     """An input topic's figures since the last :meth:`InputGuard.window`."""
+
     published_hz: float   # what its publishers sent (from the sequence numbers), msg/s
     taken_hz: float       # what the executor took, msg/s
     dropped: int          # of those, dropped by the guard
@@ -208,8 +229,11 @@ class InputWindow(NamedTuple):
 
 
 class InputGuard:
-    """A measurement topic's flood guard: a token bucket of ``limit`` msg/s holding
-    ``burst_s`` of it, and a count of what was published but never taken.
+    """
+    A measurement topic's flood guard.
+
+    A token bucket of ``limit`` msg/s holding ``burst_s`` of it, and a count of what was published
+    but never taken.
 
     :meth:`admit` is the first thing a measurement callback calls. Over the sustained limit it
     says no: the message is dropped before any work and counted, so a flood cannot take the
@@ -254,7 +278,7 @@ class InputGuard:
         return True
 
     def window(self) -> InputWindow:
-        """The :class:`InputWindow` since the last call (or since the guard was made)."""
+        """Return the :class:`InputWindow` since the last call (or since the guard was made)."""
         now, (then, received, dropped, skipped) = self._clock(), self._window
         self._window = (now, self.received, self.dropped, self.skipped)
         span = max(now - then, 1e-9)
@@ -266,9 +290,13 @@ class InputGuard:
 
 
 def input_report(guards: Mapping[str, InputGuard]) -> tuple[dict[str, float], list[str]]:
-    """The /diagnostics figures of the input guards ``{topic: InputGuard}`` since the last
-    call: ``({key: value}, [one warning per flooded topic])``, keys ``<topic>_published_hz``,
-    ``_taken_hz``, ``_dropped`` and ``_not_taken`` with '/' in the topic made '_'."""
+    """
+    Return the /diagnostics figures of the input guards since the last call.
+
+    The guards are ``{topic: InputGuard}``; the figures are ``({key: value}, [one warning per
+    flooded topic])``, keys ``<topic>_published_hz``, ``_taken_hz``, ``_dropped`` and
+    ``_not_taken`` with '/' in the topic made '_'.
+    """
     values, floods = {}, []
     for topic, guard in guards.items():
         window = guard.window()

@@ -1,4 +1,5 @@
-"""What the controller node decides at each tick, without ROS (pure).
+"""
+What the controller node decides at each tick, without ROS (pure).
 
 :class:`Supervisor` holds the newest joint samples, the reference (:class:`ReferenceSource`)
 and the rules around the law's step (:class:`fmtej_controller.sampling.SampledController`):
@@ -24,13 +25,12 @@ from collections.abc import Sequence
 import math
 from typing import Any, Callable, NamedTuple
 
-import numpy as np
-
 from fmtej_controller.arm import task_position
 from fmtej_controller.laws import MeasurementError
 from fmtej_controller.safety import JointLimits, limited_torque
 from fmtej_controller.sampling import ns_to_time, SampleRefused
 from fmtej_controller.trajectories import (Constant, ExponentialStep, TaskTrajectory, Vector)
+import numpy as np
 
 HOLD_REPEAT_S = 0.02
 """While holding, the zero command is repeated this often (s, steady clock), not at every
@@ -40,7 +40,8 @@ so the drive sees the controller's zeros, not its own timeout."""
 
 
 class ReferenceSource:
-    """The reference the law tracks: a named trajectory from its start, or setpoints.
+    """
+    The reference the law tracks: a named trajectory from its start, or setpoints.
 
     :param trajectory: a :class:`fmtej_controller.trajectories.TaskTrajectory`, or None for
         setpoints: the reference then holds the end-effector where the first measurement
@@ -64,8 +65,11 @@ class ReferenceSource:
         return self._start is not None
 
     def start(self, now: float, q: list[float], rate: float) -> None:
-        """At the first measurement ``q`` (rad) at node time ``now``: the reference starts;
-        with setpoints it holds the measured y, then moves to a target that came before."""
+        """
+        Start the reference at the first measurement ``q`` (rad) at node time ``now``.
+
+        With setpoints it holds the measured y, then moves to a target that came before.
+        """
         self._start = 0.0 if self.reference_at_zero else now
         if self.setpoints:
             y = float(task_position(self.arm, q)[0])
@@ -74,13 +78,19 @@ class ReferenceSource:
             self._pending = None
 
     def restart(self) -> None:
-        """The next measurement starts the reference again (after the controller was
-        re-enabled)."""
+        """
+        Make the next measurement start the reference again.
+
+        Called after the controller was re-enabled.
+        """
         self._start = None
 
     def set_target(self, target: float, now: float, rate: float) -> str | None:
-        """A new target y (m) at node time ``now``: the reference moves there from where it is
-        now. Returns a line for the log (None while waiting for the first measurement).
+        """
+        Set a new target y (m) at node time ``now``.
+
+        The reference moves there from where it is now. Returns a line for the log (None while
+        waiting for the first measurement).
 
         :raises ValueError: a target that is not finite or beyond the arm's reach.
         """
@@ -98,7 +108,11 @@ class ReferenceSource:
 
     @staticmethod
     def _move(initial, target, rate):
-        """The reference from ``initial`` to ``target`` (m) as eq. (29), at ``rate`` (1/s)."""
+        """
+        Return the reference from ``initial`` to ``target`` (m) as eq. (29).
+
+        Its rate is ``rate`` (1/s).
+        """
         return TaskTrajectory((ExponentialStep(final=target, rate=rate, initial=initial),))
 
     def at(self, t: float) -> tuple[Vector, Vector, Vector]:
@@ -110,6 +124,7 @@ class ReferenceSource:
 
 class TickResult(NamedTuple):
     """What one tick asks the node to send."""
+
     out: Any            # the law's ControlOutput to publish, or None
     zero: bool          # send a zero command now
     refused: bool       # it was a refusal (the node logs the status at WARN)
@@ -119,7 +134,8 @@ NOTHING = TickResult(None, False, False)
 
 
 class Supervisor:
-    """The newest samples, the reference, and the hold, refusal and watchdog rules.
+    """
+    The newest samples, the reference, and the hold, refusal and watchdog rules.
 
     :param sampled: the :class:`fmtej_controller.sampling.SampledController` of the law.
     :param reference: the :class:`ReferenceSource`.
@@ -186,8 +202,11 @@ class Supervisor:
         return -1 if sample is None else sample[4]
 
     def sample_of(self, joint: int) -> tuple[float, float, float, float, int]:
-        """(position, velocity, receive time, stamp s, stamp ns) of joint ``joint``'s newest
-        sample."""
+        """
+        Return the newest sample of joint ``joint``.
+
+        It is (position, velocity, receive time, stamp s, stamp ns).
+        """
         return self.samples[self.joint_names[joint]]
 
     def enable(self, enabled: bool) -> None:
@@ -213,8 +232,11 @@ class Supervisor:
         return (q, qd), ''
 
     def tick(self, now: float) -> TickResult:
-        """One control tick at node time ``now``: a law step on a fresh sample, a hold, a
-        refusal, or nothing."""
+        """
+        Run one control tick at node time ``now``.
+
+        A law step on a fresh sample, a hold, a refusal, or nothing.
+        """
         self.last_tick = self.steady()
         if not self.enabled:
             return self.hold('disabled')
@@ -253,9 +275,13 @@ class Supervisor:
         return TickResult(out, False, False)
 
     def hold(self, reason: str) -> TickResult:
-        """Zero torque and say why; the next active step starts a fresh dt. The zero goes out
+        """
+        Zero torque and say why; the next active step starts a fresh dt.
+
+        The zero goes out
         now and then every ``hold_repeat_s`` (in lockstep with every tick: the repetition
-        interval would make the answer depend on the wall clock)."""
+        interval would make the answer depend on the wall clock).
+        """
         self.status = reason + ': commanding zero torque'
         self.last_tau = None
         self.sampled.restart()
@@ -268,7 +294,7 @@ class Supervisor:
         return NOTHING
 
     def refuse(self, reason: str) -> TickResult:
-        """A refused sample: zero torque now, and the reason at WARN."""
+        """Refuse a sample: zero torque now, and the reason at WARN."""
         self.status = f'refused a sample: {reason}: commanding zero torque'
         self.last_tau = None
         self._held_at = self.steady()
@@ -276,10 +302,13 @@ class Supervisor:
         return TickResult(None, True, True)
 
     def watchdog(self, timeout: float) -> TickResult | None:
-        """The watchdog's check (steady clock): None while samples or ticks came within
-        ``timeout`` s; else a hold (in lockstep only the status: the simulated plant waits for
-        its answer and applies nothing else, and a wall-clock hold would make the run depend
-        on how busy the machine is)."""
+        """
+        Run the watchdog's check (steady clock).
+
+        Return None while samples or ticks came within ``timeout`` s; else a hold (in lockstep only
+        the status: the simulated plant waits for its answer and applies nothing else, and a
+        wall-clock hold would make the run depend on how busy the machine is).
+        """
         now = self.steady()
         quiet, idle = now - self.last_input, now - self.last_tick
         if quiet <= timeout or idle <= timeout:       # while steps run, they judge staleness
@@ -292,7 +321,8 @@ class Supervisor:
 
 
 class LockstepTicks:
-    """The simulated plant's lockstep ticks, each answered once (issue #13, item 1).
+    """
+    The simulated plant's lockstep ticks, each answered once (issue #13, item 1).
 
     A tick is [its number, its time (ns), the stamps (ns) of the newest shoulder and elbow
     samples the plant has delivered]: :meth:`offer` keeps the newest, :meth:`due` hands it
@@ -313,8 +343,12 @@ class LockstepTicks:
         return None
 
     def due(self, shoulder_ns: int, elbow_ns: int) -> tuple[int, int, int] | None:
-        """(number, time ns, shoulder stamp ns) of the pending tick once the newest stored
-        samples (their stamps) are the ones it announces, taking it; else None."""
+        """
+        Take the pending tick when its samples are here.
+
+        Return (number, time ns, shoulder stamp ns) of the pending tick once the newest stored
+        samples (their stamps) are the ones it announces, taking it; else None.
+        """
         if self.pending is None:
             return None
         number, tick, shoulder, elbow = self.pending
@@ -325,7 +359,8 @@ class LockstepTicks:
 
 
 class TimingStats:
-    """The control timer's achieved rate, period jitter and state-to-command latency.
+    """
+    The control timer's achieved rate, period jitter and state-to-command latency.
 
     Times are on the node's clock (sim time when ``use_sim_time``), over the last ``window``
     steps. Latency is the command's publication time minus the header stamp of the newest
@@ -344,8 +379,12 @@ class TimingStats:
         self._ticks.append(now)
 
     def latency(self, shoulder: float, elbow: float, arrival: float) -> None:
-        """One command's latencies (s): from the shoulder and elbow stamps it used, and the
-        shoulder sample's arrival."""
+        """
+        Record one command's latencies (s).
+
+        They are measured from the shoulder and elbow stamps it used, and the shoulder sample's
+        arrival.
+        """
         self._shoulder.append(shoulder)
         self._elbow.append(elbow)
         self._arrival.append(arrival)

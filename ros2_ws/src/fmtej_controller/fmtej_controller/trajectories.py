@@ -1,4 +1,5 @@
-"""Reference trajectories for the task coordinates, with analytic derivatives.
+"""
+Reference trajectories for the task coordinates, with analytic derivatives.
 
 A trajectory is built from scalar components, each a frozen dataclass with
 
@@ -103,7 +104,8 @@ class Constant:
 
 @dataclass(frozen=True, slots=True)
 class Sine:
-    """``offset + amplitude * sin(omega * t + phase)``.
+    """
+    ``offset + amplitude * sin(omega * t + phase)``.
 
     :param amplitude: unit of the task coordinate (e.g. m).
     :param omega: angular frequency, rad/s (0 gives a constant).
@@ -156,7 +158,8 @@ class Sine:
 
 @dataclass(frozen=True, slots=True)
 class ExponentialStep:
-    """First-order move ``initial + (final - initial) * (1 - exp(-rate * t))`` (eq. 29 form).
+    """
+    First-order move ``initial + (final - initial) * (1 - exp(-rate * t))`` (eq. 29 form).
 
     The move starts at ``t = 0``; the formula is used as it is for any ``t``.
 
@@ -206,7 +209,8 @@ class ExponentialStep:
 
 @dataclass(frozen=True, slots=True)
 class Sum:
-    """Sum of components, e.g. the two sines of eq. (30).
+    """
+    Sum of components, e.g. the two sines of eq. (30).
 
     :param parts: non-empty tuple of components (a list is converted to a tuple).
     """
@@ -277,7 +281,8 @@ def _component_type_names() -> str:
 
 @dataclass(frozen=True, slots=True)
 class TaskTrajectory:
-    """Reference for ``m`` task coordinates, one scalar component each.
+    """
+    Reference for ``m`` task coordinates, one scalar component each.
 
     :param components: non-empty tuple of ``m`` components, in task-coordinate order
         (a list is converted to a tuple).
@@ -302,7 +307,7 @@ class TaskTrajectory:
 
     @property
     def dim(self) -> int:
-        """Number of task coordinates ``m``."""
+        """Return the number of task coordinates ``m``."""
         return len(self.components)
 
     def sample(self, t: float) -> tuple[Vector, Vector, Vector]:
@@ -413,7 +418,8 @@ def _component_from_spec(spec: Any, where: str) -> Component:
 
 
 def trajectory_from_spec(spec: Any) -> TaskTrajectory:
-    """Build a :class:`TaskTrajectory` from plain data as read from a scenario YAML.
+    """
+    Build a :class:`TaskTrajectory` from plain data as read from a scenario YAML.
 
     Accepted forms:
 

@@ -1,4 +1,5 @@
-"""The transforms robot_state_publisher makes from a URDF and joint positions (pure, no ROS).
+"""
+The transforms robot_state_publisher makes from a URDF and joint positions (pure, no ROS).
 
 On a ROS install, ``robot_state_publisher`` publishes the arm's TF (the rig launch starts it).
 The wheel environment has no robot_state_publisher, so the simulated graph's
@@ -61,7 +62,7 @@ def _vector(element: ET.Element | None, attribute: str, default: Vector3, where:
 
 
 def urdf_joints(text: str) -> list[UrdfJoint]:
-    """The joints of the URDF ``text``, in file order."""
+    """Return the joints of the URDF ``text``, in file order."""
     try:
         root = ET.fromstring(text)
     except ET.ParseError as exc:
@@ -90,7 +91,7 @@ def urdf_joints(text: str) -> list[UrdfJoint]:
 
 
 def quaternion_from_rpy(roll: float, pitch: float, yaw: float) -> Quaternion:
-    """The rotation of URDF's rpy (fixed axes x, then y, then z) as a quaternion."""
+    """Return the rotation of URDF's rpy (fixed axes x, then y, then z) as a quaternion."""
     cr, sr = math.cos(roll / 2), math.sin(roll / 2)
     cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
     cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
@@ -99,7 +100,7 @@ def quaternion_from_rpy(roll: float, pitch: float, yaw: float) -> Quaternion:
 
 
 def quaternion_multiply(a: Quaternion, b: Quaternion) -> Quaternion:
-    """The rotation ``a`` then ``b`` in ``a``'s frame (the Hamilton product a b)."""
+    """Return the rotation ``a`` then ``b`` in ``a``'s frame (the Hamilton product a b)."""
     ax, ay, az, aw = a
     bx, by, bz, bw = b
     return (aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
@@ -107,7 +108,7 @@ def quaternion_multiply(a: Quaternion, b: Quaternion) -> Quaternion:
 
 
 def rotate(q: Quaternion, v: Vector3) -> Vector3:
-    """The vector ``v`` rotated by the unit quaternion ``q``."""
+    """Return the vector ``v`` rotated by the unit quaternion ``q``."""
     x, y, z, w = quaternion_multiply(quaternion_multiply(q, (v[0], v[1], v[2], 0.0)),
                                      (-q[0], -q[1], -q[2], q[3]))
     del w
@@ -115,7 +116,7 @@ def rotate(q: Quaternion, v: Vector3) -> Vector3:
 
 
 def joint_transform(joint: UrdfJoint, position: float = 0.0) -> Transform:
-    """parent -> child of ``joint`` at ``position`` (rad, or m for a prismatic joint)."""
+    """Return parent -> child of ``joint`` at ``position`` (rad, or m for a prismatic joint)."""
     origin = quaternion_from_rpy(*joint.rpy)
     if joint.kind in ('revolute', 'continuous'):
         s, c = math.sin(position / 2), math.cos(position / 2)
@@ -131,22 +132,28 @@ def joint_transform(joint: UrdfJoint, position: float = 0.0) -> Transform:
 
 
 def static_transforms(joints: Sequence[UrdfJoint]) -> list[Transform]:
-    """The fixed joints' transforms (robot_state_publisher's ``/tf_static``)."""
+    """Return the fixed joints' transforms (robot_state_publisher's ``/tf_static``)."""
     return [joint_transform(j) for j in joints if j.kind == 'fixed']
 
 
 def moving_transforms(joints: Sequence[UrdfJoint],
                       positions: Mapping[str, float]) -> list[Transform]:
-    """The moving joints' transforms at ``positions`` (joint name -> position); joints without
-    a position are left out, as robot_state_publisher leaves them."""
+    """
+    Return the moving joints' transforms at ``positions`` (joint name -> position).
+
+    Joints without a position are left out, as robot_state_publisher leaves them.
+    """
     return [joint_transform(j, positions[j.name]) for j in joints
             if j.kind in MOVING and j.name in positions and math.isfinite(positions[j.name])]
 
 
 def chain_position(joints: Sequence[UrdfJoint], positions: Mapping[str, float],
                    root: str, link: str) -> Vector3:
-    """The origin of ``link`` in the frame of ``root`` (what a TF lookup gives), by composing
-    the transforms from ``link`` up to ``root``."""
+    """
+    Return the origin of ``link`` in the frame of ``root`` (what a TF lookup gives).
+
+    It composes the transforms from ``link`` up to ``root``.
+    """
     by_child = {j.child: j for j in joints}
     point: Vector3 = (0.0, 0.0, 0.0)
     frame = link

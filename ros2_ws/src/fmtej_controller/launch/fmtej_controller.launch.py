@@ -1,4 +1,5 @@
-"""The controller node alone, with the installed config/fmtej_controller.yaml.
+"""
+The controller node alone, with the installed config/fmtej_controller.yaml.
 
 On a ROS 2 Jazzy install (the rig, the Docker image)::
 
