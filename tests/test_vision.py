@@ -339,3 +339,28 @@ def test_random_frames_are_measured_consistently_or_refused(h, w, seed, blobs):
         return
     # Anything accepted satisfies the geometry it was checked against.
     assert np.all(np.abs(np.array(m.measured_lengths) - 0.4) <= 0.01)
+
+
+@pytest.mark.parametrize('changes', [{}, {'yaw_rad': 0.4, 'pitch_rad': 0.05, 'roll_rad': -0.04,
+                                          'x_m': 0.3, 'y_m': -0.1}])
+def test_the_camera_pose_from_the_calibration_is_where_the_camera_is(changes):
+    """The camera's frame for TF (fmtej_base -> camera): from the fitted homography and K,
+    the simulated camera's centre to a millimetre and its axes to a milliradian."""
+    from fmtej_sim.camera import _rotation
+    from fmtej_vision.calibration import camera_pose, quaternion_from_matrix
+    camera, pipeline = simulated_setup('rig', **changes)
+    p = camera.params
+    R, centre = camera_pose(pipeline.calibration)
+    np.testing.assert_allclose(centre, [p.x_m, p.y_m, p.height_m], atol=1e-3)
+    truth = _rotation(p.yaw_rad, p.pitch_rad, p.roll_rad)          # camera -> plane
+    angle = math.acos(min(1.0, (np.trace(R.T @ truth) - 1.0) / 2.0))
+    assert angle < 1e-3, angle
+    x, y, z, w = quaternion_from_matrix(R)
+    assert abs(x * x + y * y + z * z + w * w - 1.0) < 1e-9
+    # The quaternion rotates as R does.
+    v = np.array([0.3, -0.2, 0.9])
+    qv = np.array([x, y, z])
+    rotated = v + 2.0 * np.cross(qv, np.cross(qv, v) + w * v)
+    np.testing.assert_allclose(rotated, R @ v, atol=1e-9)
+    with pytest.raises(CalibrationError, match='camera matrix'):
+        camera_pose(Calibration(pipeline.calibration.homography))

@@ -120,6 +120,50 @@ class Calibration:
                       np.linalg.norm(pts[2 * n:] - pts[:n], axis=1))
 
 
+def camera_pose(calibration: Calibration) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Return where the camera is: (R, c) in the work plane's frame.
+
+    R (3, 3) turns the camera's optical frame (x right, y down, z along the view) into the
+    plane's frame and c (3,) is the camera centre (m), both from the homography and the
+    camera matrix K: ``H^-1 ~ K [r1 r2 t]`` for a plane at z = 0 (Zhang's decomposition,
+    the rotation made orthonormal by SVD), with the sign that puts the camera above the plane
+    (z > 0: the plane's x, y and z = x cross y as the arm's base frame has them).
+
+    :raises CalibrationError: without a camera matrix.
+    """
+    K = calibration.camera_matrix
+    if K is None:
+        raise CalibrationError('the camera pose needs the camera matrix K (camera_matrix, '
+                               'or camera_info with use_camera_info)')
+    M = np.linalg.inv(K) @ np.linalg.inv(calibration.homography)
+    scale = 2.0 / (np.linalg.norm(M[:, 0]) + np.linalg.norm(M[:, 1]))
+    for sign in (1.0, -1.0):
+        r1, r2, t = (sign * scale * M[:, k] for k in range(3))
+        u, _, vt = np.linalg.svd(np.column_stack([r1, r2, np.cross(r1, r2)]))
+        R_cw = u @ vt                           # plane -> camera, the nearest rotation
+        if np.linalg.det(R_cw) < 0:
+            continue
+        centre = -R_cw.T @ t
+        if centre[2] > 0:
+            return R_cw.T, centre
+    raise CalibrationError('the homography puts the camera below the work plane: check the '
+                           "reference points' coordinates (x, y in the arm's base frame)")
+
+
+def quaternion_from_matrix(R: npt.ArrayLike) -> tuple[float, float, float, float]:
+    """Return the unit quaternion (x, y, z, w) of the rotation matrix R (3, 3)."""
+    m = np.asarray(R, dtype=float)
+    w = math.sqrt(max(0.0, 1.0 + m[0, 0] + m[1, 1] + m[2, 2])) / 2.0
+    x = math.copysign(math.sqrt(max(0.0, 1.0 + m[0, 0] - m[1, 1] - m[2, 2])) / 2.0,
+                      m[2, 1] - m[1, 2])
+    y = math.copysign(math.sqrt(max(0.0, 1.0 - m[0, 0] + m[1, 1] - m[2, 2])) / 2.0,
+                      m[0, 2] - m[2, 0])
+    z = math.copysign(math.sqrt(max(0.0, 1.0 - m[0, 0] - m[1, 1] + m[2, 2])) / 2.0,
+                      m[1, 0] - m[0, 1])
+    return (x, y, z, w)
+
+
 def reprojection_errors(calibration: Calibration, pixels: npt.ArrayLike,
                         points_xy: npt.ArrayLike) -> np.ndarray:
     """Per-point reprojection error (N,) in pixels of references at points_xy (N, 2) m."""
