@@ -1,4 +1,5 @@
-"""The delay a closed loop has between a measurement and the actuator command it causes.
+"""
+The delay a closed loop has between a measurement and the actuator command it causes.
 
 Measured where the simulation can see both ends on one clock: the plant node (from the
 shoulder sample it publishes to the next effort command that arrives) and the emulated drive
@@ -17,7 +18,8 @@ import numpy as np
 
 
 class ActuationDelays:
-    """Sample-to-command delays (s, monotonic clock), newest last, thread safe.
+    """
+    Sample-to-command delays (s, monotonic clock), newest last, thread safe.
 
     :param maxlen: how many delays are kept between two :meth:`take` calls.
     """
@@ -28,12 +30,12 @@ class ActuationDelays:
         self._lock = threading.Lock()
 
     def sample(self, now: float | None = None) -> None:
-        """A measurement went out at ``now`` (default: the monotonic clock)."""
+        """Record that a measurement went out at ``now`` (default: the monotonic clock)."""
         with self._lock:
             self._sample_time = time.monotonic() if now is None else now
 
     def command(self, now: float | None = None) -> None:
-        """A command arrived at ``now``; the first after a sample records the delay."""
+        """Record that a command arrived at ``now``; the first after a sample records the delay."""
         now = time.monotonic() if now is None else now
         with self._lock:
             if self._sample_time is not None:
@@ -41,7 +43,11 @@ class ActuationDelays:
                 self._sample_time = None
 
     def take(self) -> list[float]:
-        """The delays recorded since the last call (s), oldest first; the store is emptied."""
+        """
+        Return the delays recorded since the last call (s), oldest first.
+
+        The store is emptied.
+        """
         with self._lock:
             out = list(self._delays)
             self._delays.clear()

@@ -1,4 +1,5 @@
-"""Bag analysis: ``fmtej-analyze BAG [BAG ...] --out DIR`` (issue #4).
+"""
+Bag analysis: ``fmtej-analyze BAG [BAG ...] --out DIR`` (issue #4).
 
 Reads rosbag2 bags of the fmtej topics with ``rosbags`` (no rclpy): bags of the recorder node
 and of ``ros2 bag record``, MCAP or sqlite3 storage. For each bag it rebuilds the time series
@@ -35,10 +36,6 @@ import sys
 from typing import Any
 import warnings
 
-import numpy as np
-from rosbags.highlevel import AnyReader, AnyReaderError
-from rosbags.typesys import get_typestore, Stores
-
 from fmtej_controller.arm import PlanarArm
 from fmtej_controller.laws import LawConfig
 from fmtej_controller.metrics import compute_metrics, MetricsError, summary_table
@@ -47,6 +44,9 @@ from fmtej_controller.trajectories import PAPER_TRAJECTORIES, TaskTrajectory
 from fmtej_sim.bag_integrity import Digest, mismatches, read_integrity
 from fmtej_sim.experiment import write_timeseries
 from fmtej_sim.scenario import METRIC_OPTIONS
+import numpy as np
+from rosbags.highlevel import AnyReader, AnyReaderError
+from rosbags.typesys import get_typestore, Stores
 
 REFERENCE = 'fmtej/reference'
 END_EFFECTOR = 'fmtej/end_effector'
@@ -71,7 +71,8 @@ class BagError(ValueError):
 
 @dataclasses.dataclass
 class BagTopics:
-    """The messages of one bag that the analysis uses, each as (receive time ns, message).
+    """
+    The messages of one bag that the analysis uses, each as (receive time ns, message).
 
     :param messages: our topic name (:data:`TOPICS`) -> list in bag order.
     :param counts: every topic of the bag (as recorded) -> its message count; for the topics
@@ -85,7 +86,11 @@ class BagTopics:
 
 
 def bag_folder(path: str | Path) -> Path:
-    """The rosbag2 folder of ``path``: the folder itself, or the folder of a storage file."""
+    """
+    Return the rosbag2 folder of ``path``.
+
+    It is the folder itself, or the folder of a storage file.
+    """
     path = Path(path)
     if path.is_file() and (path.parent / 'metadata.yaml').is_file():
         return path.parent
@@ -97,7 +102,8 @@ def bag_folder(path: str | Path) -> Path:
 
 def match_topic(recorded: Collection[str], name: str,
                 namespace: str | None = None) -> str | None:
-    """The recorded topic that is our topic ``name``, or ``None``.
+    """
+    Return the recorded topic that is our topic ``name``, or ``None``.
 
     :param recorded: topic names in the bag (absolute, e.g. ``'/fmtej/reference'``).
     :param name: one of :data:`TOPICS` (relative, or absolute for ``/diagnostics``).
@@ -121,9 +127,11 @@ def match_topic(recorded: Collection[str], name: str,
 
 def read_bag(path: str | Path, namespace: str | None = None,
              allow_damaged: bool = False) -> BagTopics:
-    """Read the messages of our topics from one bag, checking that they are what was recorded:
-    as many as the metadata lists and, for a bag of fmtej's recorder, the same bytes
-    (:mod:`fmtej_sim.bag_integrity`).
+    """
+    Read the messages of our topics from one bag.
+
+    It checks that they are what was recorded: as many as the metadata lists and, for a bag of
+    fmtej's recorder, the same bytes (:mod:`fmtej_sim.bag_integrity`).
 
     :param path: bag folder (or its storage file).
     :param namespace: see :func:`match_topic`.
@@ -195,7 +203,8 @@ def _stamp_ns(msg):
 
 def match_by_order(source_recv: np.ndarray, ref_recv: np.ndarray, after: bool,
                    window: int = ALIGN_WINDOW) -> np.ndarray:
-    """The message of a stamp-less topic that belongs to each reference, by count and order.
+    """
+    Return the message of a stamp-less topic that belongs to each reference, by count and order.
 
     The controller sends one command just before and one debug just after each reference. The
     bag's receive times keep that order most of the time, but not always: a recorder that
@@ -234,7 +243,8 @@ def match_by_order(source_recv: np.ndarray, ref_recv: np.ndarray, after: bool,
 def rebuild_series(topics: BagTopics, arm: PlanarArm | None = None,
                    trajectory: TaskTrajectory | None = None
                    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """The time series of one run, as the columns of ``fmtej-experiment``'s timeseries.csv.
+    """
+    Return the time series of one run, as the columns of ``fmtej-experiment``'s timeseries.csv.
 
     From ``fmtej/state`` (the controller node's stamped per-step message,
     :func:`state_series`); on a simulated graph whose plant ``arm`` is known, on the plant's
@@ -255,7 +265,7 @@ def rebuild_series(topics: BagTopics, arm: PlanarArm | None = None,
 
 
 def _controller_status(topics):
-    """(controller name, its last status) from the bag's /diagnostics."""
+    """Return (controller name, its last status) from the bag's /diagnostics."""
     controller, status = '', ''
     for _, m in topics.messages[DIAGNOSTICS]:
         for s in m.status:
@@ -267,7 +277,8 @@ def _controller_status(topics):
 
 
 def state_series(topics: BagTopics) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """One row per control step, from the controller's ``fmtej/state`` messages.
+    """
+    One row per control step, from the controller's ``fmtej/state`` messages.
 
     Each message carries the step's command, reference, end-effector, node time and internals
     (:data:`fmtej_controller.controller_settings.STATE_NAMES`), stamped with the shoulder sample
@@ -317,7 +328,8 @@ def state_series(topics: BagTopics) -> tuple[dict[str, np.ndarray], dict[str, An
 def truth_series(topics: BagTopics, state: Mapping[str, np.ndarray], info: Mapping[str, Any],
                  arm: PlanarArm, trajectory: TaskTrajectory
                  ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """One row per plant step of a simulated graph, with the true error, as offline.
+    """
+    One row per plant step of a simulated graph, with the true error, as offline.
 
     ``t`` is the plant's time (the ``sim/ground_truth`` stamps); ``y`` the task coordinate of
     the true joint angles through ``arm`` (the plant's); ``y_des`` the ``trajectory`` at t (the
@@ -376,7 +388,8 @@ def truth_series(topics: BagTopics, state: Mapping[str, np.ndarray], info: Mappi
 
 
 def legacy_series(topics: BagTopics) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """The time series of a bag of the separate controller topics (before fmtej/state).
+    """
+    Return the time series of a bag of the separate controller topics (before fmtej/state).
 
     :param topics: :class:`BagTopics` of one bag.
     :returns: (columns, info): columns maps names (see the module docstring) to float arrays
@@ -452,7 +465,7 @@ def legacy_series(topics: BagTopics) -> tuple[dict[str, np.ndarray], dict[str, A
 
 
 def _labelled(msg, label):
-    """The value of ``msg`` (Float64MultiArray) under layout ``label``; NaN if absent."""
+    """Return the value of ``msg`` (Float64MultiArray) under layout ``label``; NaN if absent."""
     offset = int(msg.layout.data_offset)
     for dim in msg.layout.dim:
         if dim.label == label:
@@ -465,7 +478,8 @@ def bag_metrics(cols: Mapping[str, np.ndarray], info: Mapping[str, Any],
                 trajectory: TaskTrajectory | None = None,
                 options: Mapping[str, float] | None = None, torque_limit: float | None = None,
                 ja_min: float | None = None) -> tuple[dict[str, Any], str]:
-    """The metrics of one bag, under the keys ``fmtej-experiment`` writes.
+    """
+    Return the metrics of one bag, under the keys ``fmtej-experiment`` writes.
 
     :param cols: columns of :func:`rebuild_series`.
     :param info: its info dict.
@@ -516,8 +530,11 @@ def bag_metrics(cols: Mapping[str, np.ndarray], info: Mapping[str, Any],
 
 
 def plant_arm(params_file: str | Path) -> PlanarArm:
-    """The plant's arm of a graph run, from its ``params.yaml`` (fmtej-graph writes it): the
-    ``fmtej_plant`` node's preset and plant_overrides."""
+    """
+    Return the plant's arm of a graph run, from its ``params.yaml`` (fmtej-graph writes it).
+
+    It is built from the ``fmtej_plant`` node's preset and plant_overrides.
+    """
     import yaml
 
     from fmtej_sim.presets import build_plant
@@ -538,7 +555,8 @@ def analyze_bag(path: str | Path, out_dir: str | Path, name: str,
                 namespace: str | None = None, plots: bool = True,
                 arm: PlanarArm | None = None,
                 allow_damaged: bool = False) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """Analyse one bag and write ``out_dir/name/``: timeseries.csv, metrics.json, plots.
+    """
+    Analyse one bag and write ``out_dir/name/``: timeseries.csv, metrics.json, plots.
 
     :param path: bag folder (or its storage file).
     :param name: the bag's label and subfolder.
@@ -601,7 +619,8 @@ def bag_names(paths: Sequence[str | Path]) -> list[str]:
 
 def analyze(paths: Sequence[str | Path], out_dir: str | Path, plots: bool = True,
             log: Callable[[str], object] = print, **kwargs: Any) -> dict[str, dict[str, Any]]:
-    """Analyse every bag; with several, also write the comparison. Returns name -> record.
+    """
+    Analyse every bag; with several, also write the comparison. Returns name -> record.
 
     :param kwargs: passed to :func:`analyze_bag`.
     """

@@ -1,4 +1,5 @@
-"""What a bag held when the recorder closed it, to tell a damaged bag from a short run (pure).
+"""
+What a bag held when the recorder closed it, to tell a damaged bag from a short run (pure).
 
 Neither the MCAP files the rosbags writer makes (their chunks carry no checksum) nor sqlite3
 notice bytes overwritten inside a message, and a damaged MCAP chunk may just be skipped: a bag
@@ -42,8 +43,11 @@ def write_integrity(folder: str | Path, digests: dict[str, Digest]) -> Path:
 
 
 def read_integrity(folder: str | Path) -> dict[str, dict[str, int]] | None:
-    """{topic: {count, crc32_sum}} recorded for the bag ``folder``, or None without the file
-    (a bag ``ros2 bag record`` wrote, or one whose recorder was killed)."""
+    """
+    Return {topic: {count, crc32_sum}} recorded for the bag ``folder``, or None without the file.
+
+    The file is missing for a bag ``ros2 bag record`` wrote, or one whose recorder was killed.
+    """
     path = Path(folder) / INTEGRITY_FILE
     if not path.is_file():
         return None
@@ -56,8 +60,12 @@ def read_integrity(folder: str | Path) -> dict[str, dict[str, int]] | None:
 
 
 def mismatches(recorded: dict[str, dict[str, int]], read: dict[str, Digest]) -> dict[str, str]:
-    """{topic: what is wrong} for each topic of ``read`` whose messages differ from what was
-    ``recorded``: fewer or more of them, or the same number with other bytes."""
+    """
+    Return {topic: what is wrong} for each topic of ``read`` that differs from ``recorded``.
+
+    A topic differs when its messages differ from what was ``recorded``: fewer or more of them, or
+    the same number with other bytes.
+    """
     problems = {}
     for topic, digest in read.items():
         want = recorded.get(topic)

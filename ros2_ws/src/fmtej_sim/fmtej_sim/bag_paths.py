@@ -1,4 +1,5 @@
-"""Where a recording goes (pure, no ROS; issue #15, item 5).
+"""
+Where a recording goes (pure, no ROS; issue #15, item 5).
 
 A bag folder must be new: rosbag2 writers refuse an existing one, and the rig's compose file
 starting the recorder again on a fixed ``bag_path`` ended it with status 2, the rig running on
@@ -21,9 +22,13 @@ TIME_FORMAT = '%Y_%m_%d-%H_%M_%S'
 
 
 def new_bag_path(template: str, now: datetime | None = None) -> str:
-    """The bag folder for ``template``: ``{time}`` filled with ``now`` (default: the local time
-    now) and, when that folder exists already, the first free ``_2``, ``_3``, ... after it;
-    a template without ``{time}`` unchanged."""
+    """
+    Return the bag folder for ``template``.
+
+    ``{time}`` is filled with ``now`` (default: the local time now) and, when that folder exists
+    already, the first free ``_2``, ``_3``, ... is put after it; a template without ``{time}`` is
+    returned unchanged.
+    """
     if TIME_FIELD not in template:
         return template
     stamp = (now if now is not None else datetime.now()).strftime(TIME_FORMAT)

@@ -1,4 +1,5 @@
-"""``fmtej-bag-recover``: a readable bag from one whose recorder was killed (issue #15, item 5).
+"""
+``fmtej-bag-recover``: a readable bag from one whose recorder was killed (issue #15, item 5).
 
 A recorder killed with SIGKILL (or by a power loss, or a full disk) writes no summary, no
 footer and no metadata.yaml: its MCAP file holds the chunks flushed so far (the rosbags writer
@@ -25,11 +26,10 @@ from pathlib import Path
 import struct
 import sys
 
-from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
-from rosbags.rosbag2.metadata import parse_qos
-
 from fmtej_sim.bag_integrity import Digest, write_integrity
 from fmtej_sim.bag_types import fmtej_typestore
+from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
+from rosbags.rosbag2.metadata import parse_qos
 
 MAGIC = b'\x89MCAP0\r\n'
 OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x03, 0x04, 0x05, 0x06
@@ -60,8 +60,11 @@ def _string(buf: io.BytesIO) -> str:
 
 
 def _records(data: bytes, start: int, scan: Scan, top: bool) -> None:
-    """Read the records of ``data`` from ``start`` into ``scan`` (chunks recursively once);
-    at the top level, stop at the first record cut short."""
+    """
+    Read the records of ``data`` from ``start`` into ``scan`` (chunks recursively once).
+
+    At the top level, stop at the first record cut short.
+    """
     pos = start
     while pos < len(data):
         if pos + 9 > len(data):
@@ -120,7 +123,7 @@ def _record(op: int, body: bytes, scan: Scan) -> None:
 
 
 def _decompress(data: bytes, compression: str, size: int, crc: int) -> bytes:
-    """A chunk's records: rosbags' own decompression ('', lz4, zstd) and CRC check."""
+    """Return a chunk's records: rosbags' own decompression ('', lz4, zstd) and CRC check."""
     from rosbags.rosbag2.storage_mcap import decompress
     try:
         return decompress(data, compression, size, crc)
@@ -148,7 +151,11 @@ def _qos(metadata: bytes) -> list:
 
 
 def bag_file(bag: Path) -> Path:
-    """The one storage file of the bag folder ``bag`` (refusing what cannot be recovered)."""
+    """
+    Return the one storage file of the bag folder ``bag``.
+
+    It refuses what cannot be recovered.
+    """
     if not bag.is_dir():
         raise RecoverError(f'{bag}: no such bag folder')
     if list(bag.glob('*.db3')):
@@ -161,8 +168,11 @@ def bag_file(bag: Path) -> Path:
 
 
 def recover(bag: Path, out: Path) -> tuple[Scan, dict[str, int]]:
-    """Write the messages of ``bag``'s MCAP file that survived into the new bag ``out``;
-    returns the scan and the messages written per topic."""
+    """
+    Write the messages of ``bag``'s MCAP file that survived into the new bag ``out``.
+
+    Return the scan and the messages written per topic.
+    """
     scan = scan_mcap(bag_file(bag))
     if out.exists():
         raise RecoverError(f'{out}: exists already; choose another --out')
@@ -198,7 +208,7 @@ def recover(bag: Path, out: Path) -> tuple[Scan, dict[str, int]]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog='fmtej-bag-recover', description=__doc__.split(
+    parser = argparse.ArgumentParser(prog='fmtej-bag-recover', description=__doc__.strip().split(
         '\n\n')[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('bag', type=Path, help='the bag folder a killed recorder left')
     parser.add_argument('--out', type=Path, default=None,

@@ -1,4 +1,5 @@
-"""The message types the fmtej bags hold, for rosbags (pure of rclpy).
+"""
+The message types the fmtej bags hold, for rosbags (pure of rclpy).
 
 rosbags knows the standard ROS 2 Jazzy types; ``fmtej_interfaces`` (the controller's
 ``ControllerState``) is the project's own, read here from its installed .msg files so that the
@@ -18,7 +19,7 @@ OWN_PACKAGES = ('fmtej_interfaces',)
 
 @functools.lru_cache(maxsize=None)
 def fmtej_typestore() -> Any:
-    """The Jazzy typestore with every message of :data:`OWN_PACKAGES` that is installed."""
+    """Return the Jazzy typestore with every message of :data:`OWN_PACKAGES` that is installed."""
     store = get_typestore(Stores.ROS2_JAZZY)
     types: dict[str, Any] = {}
     for package in OWN_PACKAGES:

@@ -1,4 +1,5 @@
-"""``fmtej-bench-drive``: the drive cycle's achieved rate and round trip against the baud bound.
+"""
+``fmtej-bench-drive``: the drive cycle's achieved rate and round trip against the baud bound.
 
 Runs :class:`fmtej_controller.faulhaber.DriveCycle` (POS, GN, GRC, then U: what the drive node
 does each cycle) as fast as it goes over the emulated motion controller on a pty
@@ -65,15 +66,16 @@ def bench(baud: int, cycles: int, latency: float, pipeline: bool, read_current: 
         port.close()
     bound = per_cycle * 10.0 / baud
     mean = statistics.fmean(durations)
-    return dict(baud=baud, bytes=per_cycle, bound_ms=bound * 1e3, cycle_ms=mean * 1e3,
-                cycle_p99_ms=sorted(durations)[int(0.99 * (len(durations) - 1))] * 1e3,
-                rate_hz=1.0 / mean, bound_hz=1.0 / bound,
-                rtt_ms=statistics.fmean(rtts) * 1e3, rtt_max_ms=max(rtts) * 1e3,
-                exchanges=len(rtts) / cycles)
+    return {'baud': baud, 'bytes': per_cycle, 'bound_ms': bound * 1e3, 'cycle_ms': mean * 1e3,
+            'cycle_p99_ms': sorted(durations)[int(0.99 * (len(durations) - 1))] * 1e3,
+            'rate_hz': 1.0 / mean, 'bound_hz': 1.0 / bound,
+            'rtt_ms': statistics.fmean(rtts) * 1e3, 'rtt_max_ms': max(rtts) * 1e3,
+            'exchanges': len(rtts) / cycles}
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog='fmtej-bench-drive', description=__doc__.split('\n')[0])
+    parser = argparse.ArgumentParser(prog='fmtej-bench-drive',
+                                     description=__doc__.strip().split('\n')[0])
     parser.add_argument('--baud', type=int, nargs='+', default=[115200, 9600])
     parser.add_argument('--cycles', type=int, default=300,
                         help='cycles per baud rate (at 9600 baud one takes ~40 ms)')

@@ -1,4 +1,7 @@
-"""``fmtej-bench-graph``: does the controller node hold its rate, and with what latency?
+"""
+``fmtej-bench-graph``: the controller node's rate and latency benchmark.
+
+Does the controller node hold its rate, and with what latency?
 
 For each controller, executor, trigger and control rate it starts the plant node in real time
 (1 kHz, rig arm, the ideal loop: a shoulder and an elbow sample every millisecond, no modelled
@@ -60,9 +63,12 @@ def _target(column):
 
 def measure(executor: str, rate_hz: float, seconds: float, trigger: str = 'timer',
             prefix: Sequence[str] = (), controller: str = 'fmtej_rig') -> dict[str, float]:
-    """{diagnostic key: float} of one run, or raise RuntimeError with the nodes' output.
-    ``prefix``: the command both nodes run under (:func:`fmtej_sim.graph.realtime_prefix`'s,
-    for SCHED_FIFO)."""
+    """
+    {diagnostic key: float} of one run, or raise RuntimeError with the nodes' output.
+
+    ``prefix``: the command both nodes run under (:func:`fmtej_sim.graph.realtime_prefix`'s, for
+    SCHED_FIFO).
+    """
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.context import Context
@@ -126,7 +132,8 @@ def measure(executor: str, rate_hz: float, seconds: float, trigger: str = 'timer
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog='fmtej-bench-graph', description=__doc__.split('\n')[0])
+    parser = argparse.ArgumentParser(prog='fmtej-bench-graph',
+                                     description=__doc__.strip().split('\n')[0])
     parser.add_argument('--executors', nargs='+', default=[e for e in EXECUTORS if e != 'auto'],
                         choices=EXECUTORS)
     parser.add_argument('--rates', nargs='+', type=float, default=[500.0, 1000.0])
@@ -151,7 +158,7 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f'--realtime-priority: {why}')
         prefix = chrt
     print('controller node beside a real-time 1 kHz plant node (rig arm, ideal loop), '
-          'figures from the controller\'s /diagnostics (last 2000 steps)'
+          "figures from the controller's /diagnostics (last 2000 steps)"
           + ('' if args.realtime_priority is None else
              f'; both nodes under SCHED_FIFO priority {args.realtime_priority}'))
     print(f'{"controller":10s} {"executor":16s} {"trigger":8s} {"nominal":>8s} '

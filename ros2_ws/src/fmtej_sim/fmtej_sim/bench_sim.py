@@ -1,4 +1,5 @@
-"""Offline speed benchmark: ``fmtej-bench-sim``.
+"""
+Offline speed benchmark: ``fmtej-bench-sim``.
 
 Times one closed-loop run of a scenario (default: case 2 with the fuzzy MTEJ at a 1 ms control
 period) and, side by side in the same process, the plant step and the controller step alone, so
@@ -24,10 +25,11 @@ def _per_call_us(fn, calls):
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog='fmtej-bench-sim', description=__doc__.split('\n')[0])
+    parser = argparse.ArgumentParser(prog='fmtej-bench-sim',
+                                     description=__doc__.strip().split('\n')[0])
     parser.add_argument('--scenario', default='case2')
     parser.add_argument('--controller', default='fmtej')
-    parser.add_argument('--plant', default=None, help='plant preset (default: the scenario\'s)')
+    parser.add_argument('--plant', default=None, help="plant preset (default: the scenario's)")
     parser.add_argument('--set', action='append', default=[], dest='overrides')
     parser.add_argument('--repeat', type=int, default=3, help='closed-loop runs (median shown)')
     args = parser.parse_args(argv)
@@ -64,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
             f'loop: shoulder {params.shoulder_rate_hz:g} Hz / {params.shoulder_latency_s * 1e3:g} '
             f'ms, elbow {params.elbow_rate_hz:g} Hz / {params.elbow_latency_s * 1e3:g} ms, '
             f'actuation {params.actuation_delay_s * 1e3:g} ms')
-    print(f"scenario {scenario.name}, plant {scenario.plant_label}, controller "
+    print(f'scenario {scenario.name}, plant {scenario.plant_label}, controller '
           f'{args.controller}, control period {dt * 1e3:g} ms, {duration:g} s simulated, '
           f'{params.substeps} RK4 substeps; {loop}')
     print(f'closed loop: {factor:.1f}x faster than real time (median of {args.repeat}: '

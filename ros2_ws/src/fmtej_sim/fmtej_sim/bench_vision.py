@@ -1,4 +1,5 @@
-"""fmtej-bench-vision: accuracy and speed of the vision pipeline on rendered frames.
+"""
+fmtej-bench-vision: accuracy and speed of the vision pipeline on rendered frames.
 
     fmtej-bench-vision [--frames 2000] [--preset rig] [--seed 0]
 
@@ -20,24 +21,26 @@ import time
 from typing import Any
 
 import cv2
-import numpy as np
-
 from fmtej_sim.calibrate_sim import rig_camera
 from fmtej_sim.camera import Camera
 from fmtej_vision.angles import ArmGeometry, wrap_angle
 from fmtej_vision.calibrate import calibrate_image, DEFAULT_TARGET
 from fmtej_vision.errors import FrameRejected
 from fmtej_vision.pipeline import VisionPipeline
+import numpy as np
 
 # The benchmark's image degradations on top of the camera preset.
-CONDITIONS = dict(noise_sigma=2.0, blur_sigma_px=0.7, motion_blur=True, gain_jitter=0.08,
-                  lighting_gradient=0.2)
+CONDITIONS = {'noise_sigma': 2.0, 'blur_sigma_px': 0.7, 'motion_blur': True, 'gain_jitter': 0.08,
+              'lighting_gradient': 0.2}
 
 
 def simulated_setup(preset: str = 'rig', seed: int = 0,
                     **changes: Any) -> tuple[Camera, VisionPipeline]:
-    """(camera, pipeline): a simulated camera and a pipeline calibrated from its target frame
-    (the same steps as ``fmtej-calibrate-sim``)."""
+    """
+    (camera, pipeline): a simulated camera and a pipeline calibrated from its target frame.
+
+    The calibration takes the same steps as ``fmtej-calibrate-sim``.
+    """
     camera = rig_camera(preset, seed, **changes)
     calib = calibrate_image(camera.render_points(DEFAULT_TARGET), np.array(DEFAULT_TARGET), 0.0,
                             camera.K, camera.D, log=lambda _line: None)
@@ -75,18 +78,19 @@ def run_benchmark(frames: int = 2000, preset: str = 'rig', seed: int = 0,
         errors.append([wrap_angle(m.q[0] - q[0]), wrap_angle(m.q[1] - q[1])])
         fractions.extend(m.area_fractions)
     e = np.array(errors).reshape(-1, 2)
-    return dict(frames=frames, accepted=len(e), refused=refused,
-                rms=np.sqrt(np.mean(e ** 2, axis=0)) if len(e) else np.full(2, np.nan),
-                max=np.max(np.abs(e), axis=0) if len(e) else np.full(2, np.nan),
-                seconds_per_frame=spent / frames, cpu_seconds_per_frame=cpu / frames,
-                render_seconds_per_frame=rendering / frames,
-                width=camera.params.width, height=camera.params.height,
-                area_fractions=np.array(fractions),
-                min_area_fraction=pipeline.min_area_fraction)
+    return {'frames': frames, 'accepted': len(e), 'refused': refused,
+            'rms': np.sqrt(np.mean(e ** 2, axis=0)) if len(e) else np.full(2, np.nan),
+            'max': np.max(np.abs(e), axis=0) if len(e) else np.full(2, np.nan),
+            'seconds_per_frame': spent / frames, 'cpu_seconds_per_frame': cpu / frames,
+            'render_seconds_per_frame': rendering / frames,
+            'width': camera.params.width, 'height': camera.params.height,
+            'area_fractions': np.array(fractions),
+            'min_area_fraction': pipeline.min_area_fraction}
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog='fmtej-bench-vision', description=__doc__.split('\n')[0])
+    ap = argparse.ArgumentParser(prog='fmtej-bench-vision',
+                                 description=__doc__.strip().split('\n')[0])
     ap.add_argument('--frames', type=int, default=2000)
     ap.add_argument('--preset', default='rig', help='fmtej_sim camera preset')
     ap.add_argument('--seed', type=int, default=0)

@@ -1,4 +1,5 @@
-"""fmtej-calibrate-sim: fmtej-calibrate on a frame of the simulated rig camera.
+"""
+fmtej-calibrate-sim: fmtej-calibrate on a frame of the simulated rig camera.
 
     fmtej-calibrate-sim -o calibration.yaml [--camera-preset rig_distorted] [--seed 0]
 
@@ -16,24 +17,26 @@ import sys
 from typing import Any
 
 import cv2
-import numpy as np
-
 from fmtej_sim.camera import Camera, camera_params, CameraConfigError
 from fmtej_sim.presets import build_plant, preset_dict
 from fmtej_vision.calibrate import calibrate_image, common_arguments, target_points
 from fmtej_vision.calibration import Calibration, write_calibration
 from fmtej_vision.errors import VisionError
+import numpy as np
 
 
 def rig_camera(preset: str, seed: int = 0, **changes: Any) -> Camera:
-    """A simulated camera of ``preset`` over the rig's arm."""
+    """Return a simulated camera of ``preset`` over the rig's arm."""
     return Camera(camera_params(preset, seed=seed, **changes), build_plant(preset_dict('rig')).arm)
 
 
 def mapping_error_mm(calib: Calibration, camera: Camera, radius: float = 0.8,
                      samples: int = 2000) -> np.ndarray:
-    """Errors (mm) of the calibration's pixel-to-plane mapping against the camera's true
-    projection at random points of the disc of ``radius`` (m) the arm reaches."""
+    """
+    Errors (mm) of the calibration's pixel-to-plane mapping against the camera's true projection.
+
+    They are taken at random points of the disc of ``radius`` (m) the arm reaches.
+    """
     rng = np.random.default_rng(1)
     r = radius * np.sqrt(rng.uniform(0, 1, samples))
     a = rng.uniform(-math.pi, math.pi, samples)
@@ -43,7 +46,8 @@ def mapping_error_mm(calib: Calibration, camera: Camera, radius: float = 0.8,
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog='fmtej-calibrate-sim', description=__doc__.split('\n')[0])
+    ap = argparse.ArgumentParser(prog='fmtej-calibrate-sim',
+                                 description=__doc__.strip().split('\n')[0])
     common_arguments(ap)
     ap.add_argument('--camera-preset', default='rig', help='fmtej_sim camera preset')
     ap.add_argument('--seed', type=int, default=0, help='noise seed of the rendered frame')

@@ -1,4 +1,5 @@
-"""Synthetic camera over the planar arm: what the rig's overhead camera would see (issue #5).
+"""
+Synthetic camera over the planar arm: what the rig's overhead camera would see (issue #5).
 
 Pure module (numpy + OpenCV, no rclpy). A :class:`Camera` is built once from a frozen
 :class:`CameraParams` and a :class:`fmtej_controller.arm.PlanarArm` (the link lengths), then
@@ -48,7 +49,8 @@ class CameraConfigError(ValueError):
 
 @dataclass(frozen=True)
 class CameraParams:
-    """The synthetic camera.
+    """
+    The synthetic camera.
 
     :param width, height: image size (pixels).
     :param fx, fy, cx, cy: pinhole intrinsics (pixels).
@@ -143,7 +145,7 @@ class CameraParams:
 
     @property
     def distortion(self) -> np.ndarray:
-        """OpenCV distortion vector (5,) = k1, k2, p1, p2, k3."""
+        """Return the OpenCV distortion vector (5,) = k1, k2, p1, p2, k3."""
         return np.array([self.k1, self.k2, self.p1, self.p2, self.k3])
 
     def with_changes(self, **changes: Any) -> Self:
@@ -193,7 +195,8 @@ def marker_positions(lengths: Sequence[float], q: npt.ArrayLike) -> np.ndarray:
 
 
 class Camera:
-    """Renders the arm as the camera sees it. Build once, call :meth:`render` per frame.
+    """
+    Renders the arm as the camera sees it. Build once, call :meth:`render` per frame.
 
     :param params: :class:`CameraParams`.
     :param arm: :class:`fmtej_controller.arm.PlanarArm` with two links (its ``lengths``).
@@ -271,14 +274,17 @@ class Camera:
         return 1.0 / self.params.fps
 
     def camera_info_fields(self) -> dict[str, Any]:
-        """The fields of a sensor_msgs/CameraInfo for this camera (plumb_bob model):
-        dict(width, height, distortion_model, d, k, r, p)."""
+        """
+        Return the fields of a sensor_msgs/CameraInfo for this camera (plumb_bob model).
+
+        They are dict(width, height, distortion_model, d, k, r, p).
+        """
         K = self.K
         P = np.column_stack([K, np.zeros(3)])
-        return dict(width=self.params.width, height=self.params.height,
-                    distortion_model='plumb_bob', d=[float(v) for v in self.D],
-                    k=[float(v) for v in K.ravel()], r=[float(v) for v in np.eye(3).ravel()],
-                    p=[float(v) for v in P.ravel()])
+        return {'width': self.params.width, 'height': self.params.height,
+                'distortion_model': 'plumb_bob', 'd': [float(v) for v in self.D],
+                'k': [float(v) for v in K.ravel()], 'r': [float(v) for v in np.eye(3).ravel()],
+                'p': [float(v) for v in P.ravel()]}
 
     def plane_to_ideal_homography(self) -> np.ndarray:
         """H (3, 3) mapping work-plane (x, y, 1) in m to ideal (undistorted) pixels."""
@@ -341,10 +347,13 @@ class Camera:
             self._stamp_disc(img, ideal[:, m], radius, colours[m])
 
     def _dirty_box(self, xy, extra_px):
-        """(u0, v0, u1, v1): the output pixels that can differ from the plain background for
-        markers over the work-plane points xy (N, 2), plus extra_px around them. Outside it
-        the frame is background (uniform, or the gain's linear ramp, which the defocus blur
-        leaves as it is), so distortion, gain and blur are computed inside it only."""
+        """
+        (u0, v0, u1, v1): the output pixels that can differ from the plain background.
+
+        They are the pixels for markers over the work-plane points xy (N, 2), plus extra_px around
+        them. Outside it the frame is background (uniform, or the gain's linear ramp, which the
+        defocus blur leaves as it is), so distortion, gain and blur are computed inside it only.
+        """
         p = self.params
         if not self.roi:
             return 0, 0, p.width, p.height
@@ -418,7 +427,8 @@ class Camera:
         return q[None, :] + t[:, None] * qd[None, :]
 
     def render(self, q: npt.ArrayLike, qd: npt.ArrayLike | None = None) -> np.ndarray:
-        """One frame (height, width, 3) uint8 BGR of the arm at joint angles q (2,) rad.
+        """
+        One frame (height, width, 3) uint8 BGR of the arm at joint angles q (2,) rad.
 
         :param qd: joint rates (2,) rad/s for motion blur over ``exposure_s`` (q is the
             mid-exposure state); None: a still arm.
@@ -443,8 +453,12 @@ class Camera:
 
     def render_points(self, points_xy: npt.ArrayLike,
                       colour: tuple[int, int, int] = MARKER_COLOURS['tip']) -> np.ndarray:
-        """A frame of reference markers (a calibration target) at work-plane points (N, 2) m,
-        all of one BGR colour, no arm: what ``fmtej-calibrate-sim`` calibrates from."""
+        """
+        Render a frame of reference markers (a calibration target) at work-plane points (N, 2) m.
+
+        The markers are all of one BGR colour, with no arm: what ``fmtej-calibrate-sim`` calibrates
+        from.
+        """
         pts = np.asarray(points_xy, dtype=float).reshape(1, -1, 2)
         img = self._background.copy()
         self._draw_markers(img, pts, [colour] * pts.shape[1])
@@ -453,13 +467,16 @@ class Camera:
 
 
 def image_fields(frame: np.ndarray) -> dict[str, Any]:
-    """The fields of a sensor_msgs/Image for a frame (H, W, 3) BGR or (H, W) grey uint8:
-    dict(height, width, encoding, is_bigendian, step, data) with data as bytes."""
+    """
+    Return the fields of a sensor_msgs/Image for a frame (H, W, 3) BGR or (H, W) grey uint8.
+
+    They are dict(height, width, encoding, is_bigendian, step, data) with data as bytes.
+    """
     frame = np.ascontiguousarray(frame)
     if frame.dtype != np.uint8 or frame.ndim not in (2, 3) or (
             frame.ndim == 3 and frame.shape[2] != 3):
         raise CameraConfigError('image_fields needs a uint8 (H, W, 3) BGR or (H, W) frame')
     channels = 1 if frame.ndim == 2 else 3
-    return dict(height=frame.shape[0], width=frame.shape[1],
-                encoding='mono8' if channels == 1 else 'bgr8', is_bigendian=0,
-                step=frame.shape[1] * channels, data=frame.tobytes())
+    return {'height': frame.shape[0], 'width': frame.shape[1],
+            'encoding': 'mono8' if channels == 1 else 'bgr8', 'is_bigendian': 0,
+            'step': frame.shape[1] * channels, 'data': frame.tobytes()}

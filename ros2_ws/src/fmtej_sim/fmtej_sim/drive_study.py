@@ -1,4 +1,5 @@
-"""``fmtej-study-drive``: what the serial drive costs the closed loop, part by part (issue #6).
+"""
+``fmtej-study-drive``: what the serial drive costs the closed loop, part by part (issue #6).
 
 Paper case 2 on the rig preset, stepped in lockstep (no ROS, no timers): the fuzzy MTEJ law
 every ``period`` s, the plant at 1 kHz, and the shoulder either read off the plant
@@ -30,7 +31,7 @@ PLANT_DT = 1e-3
 
 
 def case2_law(period: float) -> tuple[Any, 'PlantParams']:
-    """The fmtej law of case 2 on the rig preset at ``period`` s, and the plant parameters."""
+    """Return the fmtej law of case 2 (rig preset, at ``period`` s) and the plant parameters."""
     from fmtej_controller.registry import build_controller
     from fmtej_sim.presets import build_plant, loop_preset, preset_dict
     from fmtej_sim.scenario import apply_override, load_scenario, parse
@@ -47,8 +48,11 @@ def lockstep(period: float = 1e-3, sample_period: float | None = None, delay: fl
              serial_line: bool = False, speed_delay: float = 0.0, seed: int = 0,
              duration: float = 20.0,
              baud: int = 115200) -> tuple[float, list[tuple[float, float]]]:
-    """One lockstep run of case 2; returns (steady-state error m, [(commanded, reported joint
-    torque N m) per cycle] through the serial line, else empty).
+    """
+    One lockstep run of case 2.
+
+    Returns (steady-state error m, [(commanded, reported joint torque N m) per cycle] through the
+    serial line, else empty).
 
     :param period: the law's configured period (s).
     :param sample_period: how often the shoulder is read and the law steps (s; None: every
@@ -114,7 +118,7 @@ def lockstep(period: float = 1e-3, sample_period: float | None = None, delay: fl
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog='fmtej-study-drive', description=__doc__.split(
+    parser = argparse.ArgumentParser(prog='fmtej-study-drive', description=__doc__.strip().split(
         '\n\n')[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('--seeds', type=int, default=6, help='plant noise seeds per line')
     parser.add_argument('--sample-hz', type=float, default=100.0,

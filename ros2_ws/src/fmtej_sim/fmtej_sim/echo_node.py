@@ -1,4 +1,5 @@
-"""Echo node: the floor under the controller node's latency (issue #13, item 3).
+"""
+Echo node: the floor under the controller node's latency (issue #13, item 3).
 
 No law, no supervisor: it answers each shoulder sample on ``joint_states`` (sensor-data QoS,
 as the controller takes it) at once, in the sample's callback, with a zero torque on
@@ -16,15 +17,14 @@ only, never a drive.
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
+from fmtej_controller.node_runner import diagnostics_message, run_node
+from fmtej_controller.sampling import ns_to_time, stamp_to_ns
+from fmtej_controller.supervisor import TimingStats
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
-
-from fmtej_controller.node_runner import diagnostics_message, run_node
-from fmtej_controller.sampling import ns_to_time, stamp_to_ns
-from fmtej_controller.supervisor import TimingStats
 
 NOMINAL_RATE_HZ = 1000.0
 """The rate the echo is judged at (the plant node's 1 kHz samples); it has no timer."""

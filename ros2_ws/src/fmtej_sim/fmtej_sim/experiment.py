@@ -1,4 +1,5 @@
-"""Offline closed-loop experiments: ``fmtej-experiment``.
+"""
+Offline closed-loop experiments: ``fmtej-experiment``.
 
 One loop, :func:`run_closed_loop`, steps the simulated plant and a
 :class:`fmtej_controller.laws.TaskSpaceController` at the control period: measure, compute,
@@ -21,12 +22,10 @@ import sys
 import time
 from typing import Any
 
-import numpy as np
-
 from fmtej_controller.arm import kinematics_lists, PlanarArm
 from fmtej_controller.laws import ControlOutput, INTERNAL_NAMES
-from fmtej_controller.registry import CONTROLLER_NAMES
 from fmtej_controller.metrics import compute_metrics, summary_table
+from fmtej_controller.registry import CONTROLLER_NAMES
 from fmtej_controller.sampling import at_stamp_resolution, SampledController
 from fmtej_controller.trajectories import TaskTrajectory
 from fmtej_sim.loop import SensorLoop
@@ -34,6 +33,7 @@ from fmtej_sim.plant import Plant, PlantDiverged, PlantParams
 from fmtej_sim.presets import loop_names
 from fmtej_sim.scenario import (apply_override, builtin_names, load_scenario, parse, Scenario,
                                 ScenarioError)
+import numpy as np
 
 
 def _suffixes(names, count):
@@ -43,7 +43,8 @@ def _suffixes(names, count):
 def run_closed_loop(params: PlantParams, controller: Any, trajectory: TaskTrajectory,
                     q0: Sequence[float], qd0: Sequence[float], dt: float, duration: float,
                     seed: int = 0) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """Simulate one closed loop and return its time series as numpy columns.
+    """
+    Simulate one closed loop and return its time series as numpy columns.
 
     The loop is the rig's (:class:`fmtej_sim.loop.SensorLoop`, from the timing fields of
     ``params``): at each control tick k dt the controller takes the samples delivered by then;
@@ -153,8 +154,10 @@ def run_closed_loop(params: PlantParams, controller: Any, trajectory: TaskTrajec
 def run_metrics(cols: Mapping[str, np.ndarray], arm: PlanarArm, trajectory: TaskTrajectory,
                 options: Mapping[str, float],
                 torque_limit: float | Sequence[float] | None) -> dict[str, float | None]:
-    """The metrics of :func:`fmtej_controller.metrics.compute_metrics` for task coordinate 0,
-    plus the effective-Jacobian figures that tell whether the null motion lost the task.
+    """
+    Return the metrics of :func:`fmtej_controller.metrics.compute_metrics` for task coordinate 0.
+
+    It adds the effective-Jacobian figures that tell whether the null motion lost the task.
 
     The error is the true one (``e_true``: the reference against the end-effector of the true
     state), not the controller's measured ``e``: through a loop with latency the measured
@@ -194,8 +197,10 @@ def write_timeseries(path: str | Path, cols: Mapping[str, np.ndarray]) -> None:
 
 def simulate(scenario: Scenario,
              name: str) -> tuple[dict[str, np.ndarray], dict[str, Any], PlantParams, Any]:
-    """Run controller ``name`` on a :class:`fmtej_sim.scenario.Scenario` (:func:`parse`'s):
-    (columns, metrics, params, controller).
+    """
+    Run controller ``name`` on a :class:`fmtej_sim.scenario.Scenario` (:func:`parse`'s).
+
+    Return (columns, metrics, params, controller).
 
     The metrics are those of :func:`run_metrics` plus the wall time and real-time factor.
 
@@ -223,7 +228,8 @@ CONTROLLER_FILES = ('timeseries.csv', 'metrics.json', 'plot.png', 'fuzzy_interna
 
 
 def prepare_out(out_dir: str | Path) -> Path:
-    """The output folder, emptied of an earlier run's files, before anything is simulated.
+    """
+    Return the output folder, emptied of an earlier run's files, before anything is simulated.
 
     A folder that holds only what an earlier ``fmtej-experiment`` wrote there (its summary
     and its controllers' folders) is cleared, so no controller of the earlier run is left
@@ -260,8 +266,11 @@ def prepare_out(out_dir: str | Path) -> Path:
 def run_scenario(scenario: Scenario, controllers: Iterable[str], out_dir: str | Path,
                  plots: bool = True,
                  log: Callable[[str], object] = print) -> dict[str, dict[str, Any]]:
-    """Run every controller of a parsed scenario into ``out_dir`` (:func:`prepare_out`);
-    write the files; return the metrics."""
+    """
+    Run every controller of a parsed scenario into ``out_dir`` (:func:`prepare_out`).
+
+    Write the files; return the metrics.
+    """
     from fmtej_sim import plots as plotting   # matplotlib only when plotting
     out_dir = prepare_out(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -277,7 +286,7 @@ def run_scenario(scenario: Scenario, controllers: Iterable[str], out_dir: str | 
                   'config': _config_record(controller.config),
                   'initial_q_rad': cols_initial(cols, params.arm.n)}
         (folder / 'metrics.json').write_text(json.dumps(record, indent=2) + '\n')
-        title = f"{scenario.name}: {name}"
+        title = f'{scenario.name}: {name}'
         if plots:
             plotting.plot_controller(cols, folder, name, title,
                                      torque_window_s=metrics['torque_window_start_s'])
@@ -295,10 +304,10 @@ def run_scenario(scenario: Scenario, controllers: Iterable[str], out_dir: str | 
     if plots:
         start = min(r['torque_window_start_s'] for r in rows.values())
         plotting.plot_error_and_torque(runs, out_dir / 'error_torque.png',
-                                       f"{scenario.name}: all controllers",
+                                       f'{scenario.name}: all controllers',
                                        torque_limit=min(scenario.plant.torque_limit),
                                        torque_window_s=start)
-    summary = [f"# {scenario.name}", '', scenario.description, '',
+    summary = [f'# {scenario.name}', '', scenario.description, '',
                f'Plant: `{scenario.plant_label}`, control period '
                f'{scenario.control_period * 1e3:g} ms, {scenario.duration:g} s simulated, '
                f'seed {scenario.seed}.', '', summary_table(rows), '']
@@ -307,7 +316,7 @@ def run_scenario(scenario: Scenario, controllers: Iterable[str], out_dir: str | 
 
 
 def cols_initial(cols: Mapping[str, np.ndarray], n: int) -> list[float]:
-    """Initial joint angles (rad) of a run's columns."""
+    """Return the initial joint angles (rad) of a run's columns."""
     return [float(cols[f'q{i + 1}'][0]) for i in range(n)]
 
 
@@ -327,12 +336,12 @@ def _config_record(config):
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog='fmtej-experiment',
-        description='Run the paper\'s controllers on the simulated arm and write time series, '
+        description="Run the paper's controllers on the simulated arm and write time series, "
                     'metrics, plots and a summary.')
     parser.add_argument('--scenario', default='case2',
                         help=f'built-in name {builtin_names()} or a scenario YAML file')
-    parser.add_argument('--plant', help='plant preset replacing the scenario\'s (rig, table5)')
-    parser.add_argument('--loop', help='loop timing replacing the plant\'s: '
+    parser.add_argument('--plant', help="plant preset replacing the scenario's (rig, table5)")
+    parser.add_argument('--loop', help="loop timing replacing the plant's: "
                         f'{", ".join(loop_names())} (docs/plant.md)')
     parser.add_argument('--controller', action='append', dest='controllers',
                         help='controller to run, repeatable: '
@@ -368,8 +377,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.controllers:
             scenario['controllers'] = args.controllers      # parse expands 'all'
         parsed = parse(scenario)
-        print(f"scenario {parsed.name}, plant {parsed.plant_label}, {parsed.duration:g} s -> "
-              f"{args.out}")
+        print(f'scenario {parsed.name}, plant {parsed.plant_label}, {parsed.duration:g} s -> '
+              f'{args.out}')
         # Refuses a bad --out (prepare_out) before it simulates anything.
         run_scenario(parsed, parsed.controllers, args.out, plots=not args.no_plots)
     except ScenarioError as exc:

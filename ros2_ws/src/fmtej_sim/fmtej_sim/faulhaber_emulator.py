@@ -1,4 +1,5 @@
-"""An emulated Faulhaber MCDC motion controller on a pseudo-terminal, and its motor.
+"""
+An emulated Faulhaber MCDC motion controller on a pseudo-terminal, and its motor.
 
 Three layers, all free of rclpy:
 
@@ -45,8 +46,11 @@ _RIG_MOTOR = MotorModel()
 
 @dataclass(frozen=True)
 class MotorParams:
-    """The emulated motor and gearhead (defaults: the drive node's model of the rig's,
-    :class:`fmtej_controller.faulhaber.MotorModel`: the 2342L012, 14:1 at 0.8).
+    """
+    The emulated motor and gearhead.
+
+    Defaults: the drive node's model of the rig's, :class:`fmtej_controller.faulhaber.MotorModel`:
+    the 2342L012, 14:1 at 0.8.
 
     :param peak_time: how long the full peak current may flow before the limiter falls back to
         the continuous current (s; the I^2 t budget is (LPC^2 - LCC^2) peak_time).
@@ -70,7 +74,8 @@ class MotorParams:
 
 
 class EmulatedDrive:
-    """The motion controller's state and command set, and the motor it drives.
+    """
+    The motion controller's state and command set, and the motor it drives.
 
     Thread safety: every public method takes :attr:`lock`.
     """
@@ -106,7 +111,7 @@ class EmulatedDrive:
     # --- the command interpreter ------------------------------------------------------------
 
     def handle(self, line: str) -> str | None:
-        """The reply text (without CR LF) to one request line, or None for no reply."""
+        """Return the reply text (without CR LF) to one request line, or None for no reply."""
         with self.lock:
             text = ''.join(line.split()).upper()
             self.log.append(text)
@@ -198,7 +203,7 @@ class EmulatedDrive:
 
     @staticmethod
     def _mode(mode):
-        """The handler of a mode command (VOLTMOD, CONTMOD) that sets ``mode``."""
+        """Return the handler of a mode command (VOLTMOD, CONTMOD) that sets ``mode``."""
         def set_mode(self, arg):
             if arg is not None:
                 return INVALID
@@ -237,7 +242,7 @@ class EmulatedDrive:
     # --- the motor --------------------------------------------------------------------------
 
     def current_limit(self) -> float:
-        """The limiter's current now (A): LPC while the I^2 t budget lasts, then LCC."""
+        """Return the limiter's current now (A): LPC while the I^2 t budget lasts, then LCC."""
         peak, cont = self.peak_ma / 1000.0, self.continuous_ma / 1000.0
         budget = max(0.0, peak * peak - cont * cont) * self.motor.peak_time
         return cont if peak > cont and self._budget_used >= budget else peak
@@ -249,8 +254,11 @@ class EmulatedDrive:
             self.temperature = max(self.temperature, 125.0)
 
     def electrical_step(self, joint_rate: float, dt: float) -> float:
-        """Advance the electrical and thermal state by dt at the given joint rate (rad/s);
-        return the joint torque (N m) the motor makes over the step."""
+        """
+        Advance the electrical and thermal state by dt at the given joint rate (rad/s).
+
+        Return the joint torque (N m) the motor makes over the step.
+        """
         with self.lock:
             m = self.motor
             self.motor_rpm = joint_rate * m.gear_ratio / RPM_TO_RAD_S
@@ -283,8 +291,11 @@ class EmulatedDrive:
             return current * m.torque_constant * m.gear_ratio * m.gear_efficiency
 
     def set_joint_angle(self, joint_angle: float, joint_rate: float | None = None) -> None:
-        """The encoder's view of the joint: the angle (rad, from power-up) and, if given, the
-        rate (rad/s) that GN reports, of one instant."""
+        """
+        Set the encoder's view of the joint, of one instant.
+
+        The view is the angle (rad, from power-up) and, if given, the rate (rad/s) that GN reports.
+        """
         with self.lock:
             self.motor_angle = joint_angle * self.motor.gear_ratio
             if joint_rate is not None:
@@ -292,7 +303,8 @@ class EmulatedDrive:
 
 
 class FaulhaberEmulator:
-    """:class:`EmulatedDrive` behind a pseudo-terminal the driver opens as a serial port.
+    """
+    :class:`EmulatedDrive` behind a pseudo-terminal the driver opens as a serial port.
 
     :param drive: the :class:`EmulatedDrive`.
     :param baud: the line's baud rate (8N1: 10 bit times a byte) for the byte timing.
@@ -323,7 +335,7 @@ class FaulhaberEmulator:
 
     @property
     def path(self) -> str | None:
-        """What the driver opens: the symlink if there is one, else the pty slave."""
+        """Return what the driver opens: the symlink if there is one, else the pty slave."""
         return self.link_path or self.slave_name
 
     def start(self) -> Self:
@@ -373,23 +385,29 @@ class FaulhaberEmulator:
     # --- faults -----------------------------------------------------------------------------
 
     def inject(self, fault: str, count: int = 1) -> None:
-        """Apply ``fault`` to the next ``count`` requests: ``garbage`` (noise bytes before the
-        answer), ``drop`` (the request is executed, its answer lost), ``unknown`` (answered
-        ``Unknown command``, not executed), ``stall`` (the drive stops for ``stall_s`` before
-        the answer, and the requests behind it wait: late answers, as from a busy drive or a
-        buffering USB adapter)."""
+        """
+        Apply ``fault`` to the next ``count`` requests.
+
+        The faults: ``garbage`` (noise bytes before the answer), ``drop`` (the request is executed,
+        its answer lost), ``unknown`` (answered ``Unknown command``, not executed), ``stall`` (the
+        drive stops for ``stall_s`` before the answer, and the requests behind it wait: late
+        answers, as from a busy drive or a buffering USB adapter).
+        """
         if fault not in FAULTS:
             raise ValueError(f'fault must be one of {FAULTS}, got {fault!r}')
         with self._fault_lock:
             self._faults.extend([fault] * count)
 
     def vanish(self) -> None:
-        """The port disappears (adapter unplugged): the pty closes, the symlink goes. The drive
-        keeps its state, as a real one on its own supply would."""
+        """
+        Make the port disappear (adapter unplugged): the pty closes, the symlink goes.
+
+        The drive keeps its state, as a real one on its own supply would.
+        """
         self.stop()
 
     def restore(self) -> Self:
-        """The port comes back (a new pty, the same ``link_path``)."""
+        """Bring the port back (a new pty, the same ``link_path``)."""
         return self.start()
 
     # --- the serving thread -----------------------------------------------------------------
@@ -464,7 +482,8 @@ class FaulhaberEmulator:
 
 
 class EmulatedRig:
-    """The plant's shoulder driven by the emulated drive's motor.
+    """
+    The plant's shoulder driven by the emulated drive's motor.
 
     :param plant: a :class:`fmtej_sim.plant.Plant` (shoulder = active joint 0).
     :param drive: the :class:`EmulatedDrive`.
@@ -486,12 +505,15 @@ class EmulatedRig:
 
     @property
     def joint_offset(self) -> float:
-        """The joint angle (rad) at encoder position 0."""
+        """Return the joint angle (rad) at encoder position 0."""
         return self._offset
 
     def step(self, dt: float) -> list[float]:
-        """Advance dt seconds: motor torque from the drive, plant step, encoder update (POS
-        and GN of the end of the step, GN ``speed_delay`` older)."""
+        """
+        Advance dt seconds: motor torque from the drive, plant step, encoder update.
+
+        The encoder update gives POS and GN of the end of the step, GN ``speed_delay`` older.
+        """
         lag = int(round(self.speed_delay / dt))
         if self._rates.maxlen != lag + 1:
             self._rates = deque(self._rates, maxlen=lag + 1)

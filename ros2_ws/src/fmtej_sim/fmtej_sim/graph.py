@@ -1,4 +1,5 @@
-"""``fmtej-graph``: run the simulated ROS 2 graph of a scenario, record it, analyse the bag.
+"""
+``fmtej-graph``: run the simulated ROS 2 graph of a scenario, record it, analyse the bag.
 
 The wheel environment has no ``ros2 launch``, so this is its launcher: it starts the nodes as
 processes (the installed executables, what ``ros2 run`` starts), each with ``--params-file
@@ -27,12 +28,11 @@ import threading
 import time
 from typing import Any, IO
 
-import yaml
-
 from fmtej_controller.arm import PlanarArm
 from fmtej_sim.presets import loop_names
 from fmtej_sim.scenario import (apply_override, load_scenario, load_yaml, parse, Scenario,
                                 ScenarioError)
+import yaml
 
 
 GRAPH_KEYS = ('plant', 'initial_state', 'seed')
@@ -52,7 +52,7 @@ def installed_config(package: str, filename: str) -> Path:
 
 
 def arm_parameters(arm: PlanarArm) -> dict[str, list[float]]:
-    """The controller node's parameters describing ``arm`` (its model of the rig)."""
+    """Return the controller node's parameters describing ``arm`` (its model of the rig)."""
     from fmtej_controller.parameters import ARM_PARAMETERS
     return {name: [float(v) for v in getattr(arm, field)] for name, field in ARM_PARAMETERS}
 
@@ -66,15 +66,17 @@ def as_arguments(params: Mapping[str, Any]) -> list[str]:
 
 
 def arm_arguments(arm: PlanarArm) -> list[str]:
-    """The controller node's ``-p`` arguments describing ``arm``."""
+    """Return the controller node's ``-p`` arguments describing ``arm``."""
     return as_arguments(arm_parameters(arm))
 
 
 def graph_parameters(scenario: Scenario, controller: str, control_rate_hz: float | None,
                      time_scale: float, bag: str | Path, camera: Mapping[str, Any] | None = None,
                      lockstep: bool = True) -> dict[str, dict[str, Any]]:
-    """{node name: {parameter: value}} of plant, controller and recorder for a parsed scenario
-    (:func:`fmtej_sim.scenario.parse`).
+    """
+    {node name: {parameter: value}} of plant, controller and recorder for a parsed scenario.
+
+    A parsed scenario is one of :func:`fmtej_sim.scenario.parse`.
 
     Starts from the installed config/fmtej_sim.yaml and config/fmtej_controller.yaml (what the
     launch files load) and sets what the scenario decides: the plant preset with its overrides
@@ -137,9 +139,12 @@ def write_params_file(params: Mapping[str, Mapping[str, Any]], path: str | Path)
 
 
 def realtime_prefix(priority: int) -> tuple[tuple[str, ...] | None, str | None]:
-    """(prefix, why): the command prefix that runs a node under SCHED_FIFO ``priority``
-    (``chrt -f``), as a rig runs its control loop, and None; or None and the reason it is not
-    allowed here (it needs root or CAP_SYS_NICE, and 1 <= priority <= 99)."""
+    """
+    Return (prefix, why) for running a node under SCHED_FIFO ``priority`` (``chrt -f``).
+
+    That is the command prefix that runs it, as a rig runs its control loop, and None; or None and
+    the reason it is not allowed here (it needs root or CAP_SYS_NICE, and 1 <= priority <= 99).
+    """
     if not 1 <= int(priority) <= 99:
         return None, f'a SCHED_FIFO priority is in 1..99, got {priority}'
     prefix = ('chrt', '-f', str(int(priority)))
@@ -156,7 +161,8 @@ def start_node(package: str, name: str, args: Sequence[str],
                stdout: int | IO[Any] | None = subprocess.PIPE,
                env: Mapping[str, str] | None = None,
                prefix: Sequence[str] = ()) -> subprocess.Popen[str]:
-    """Start an installed node with ``--ros-args args`` in its own process group.
+    """
+    Start an installed node with ``--ros-args args`` in its own process group.
 
     With the default ``stdout`` its output is kept (text) for :func:`stop_process` to return;
     ``env`` replaces the environment (default: this process's); ``prefix``: a command the
@@ -173,7 +179,8 @@ DOMAIN_IDS = range(1, 102)     # 0 is everybody's default; 101 is the last safe 
 
 @contextlib.contextmanager
 def private_domain(domain: int | None = None) -> Iterator[int]:
-    """A ROS_DOMAIN_ID no other fmtej graph on this machine uses while the block runs.
+    """
+    Yield a ROS_DOMAIN_ID no other fmtej graph on this machine uses while the block runs.
 
     Two graphs in one network namespace (the non-root fallback of scripts/isolate.sh, or
     fmtej-graph started by hand twice) otherwise share topics: each bag held both plants'
@@ -203,15 +210,22 @@ def private_domain(domain: int | None = None) -> Iterator[int]:
 
 
 class GraphStopped(Exception):
-    """fmtej-graph was told to stop (SIGINT, SIGTERM, SIGHUP): its nodes were stopped and the
-    bag closed."""
+    """
+    fmtej-graph was told to stop (SIGINT, SIGTERM, SIGHUP).
+
+    Its nodes were stopped and the bag closed.
+    """
 
 
 @contextlib.contextmanager
 def _stop_on_signals():
-    """SIGINT, SIGTERM and SIGHUP raise :class:`GraphStopped` in the block; while the block
-    cleans up (its ``finally``) a repeated signal is noted and ignored, so it cannot leave a
-    node running or a bag open. Only in the main thread (elsewhere signals stay as they are)."""
+    """
+    SIGINT, SIGTERM and SIGHUP raise :class:`GraphStopped` in the block.
+
+    While the block cleans up (its ``finally``) a repeated signal is noted and ignored, so it
+    cannot leave a node running or a bag open. Only in the main thread (elsewhere signals stay as
+    they are).
+    """
     if threading.current_thread() is not threading.main_thread():
         yield lambda: None
         return
@@ -256,8 +270,10 @@ def run_graph(scenario: Scenario, controller: str, out: str | Path,
               control_rate_hz: float | None = None, time_scale: float | None = None,
               log: Callable[[str], object] = print, camera: Mapping[str, Any] | None = None,
               domain: int | None = None, lockstep: bool = True, tf: bool = False) -> Path:
-    """Start plant, controller and recorder for a parsed scenario
-    (:func:`fmtej_sim.scenario.parse`); stop at the duration; return the bag path.
+    """
+    Start plant, controller and recorder for a parsed scenario (:func:`fmtej_sim.scenario.parse`).
+
+    Stop at the duration; return the bag path.
 
     The plant holds at t = 0 until the controller and the recorder have matched its
     joint_states, and ends itself at the scenario's duration (``stop_after_s``); then, after
@@ -351,10 +367,11 @@ def run_graph(scenario: Scenario, controller: str, out: str | Path,
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog='fmtej-graph', description=__doc__.split('\n')[0])
+    parser = argparse.ArgumentParser(prog='fmtej-graph',
+                                     description=__doc__.strip().split('\n')[0])
     parser.add_argument('--scenario', default='case2')
-    parser.add_argument('--plant', help='plant preset replacing the scenario\'s')
-    parser.add_argument('--loop', help='loop timing replacing the plant\'s: '
+    parser.add_argument('--plant', help="plant preset replacing the scenario's")
+    parser.add_argument('--loop', help="loop timing replacing the plant's: "
                         f'{", ".join(loop_names())} (docs/plant.md)')
     parser.add_argument('--set', action='append', default=[], dest='overrides',
                         metavar='KEY=VALUE', help='override a plant.*, initial_state.* or seed '
@@ -363,15 +380,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument('--controller', default='fmtej_rig')
     parser.add_argument('--duration', type=float)
     parser.add_argument('--control-rate', type=float,
-                        help='controller timer rate (Hz); default: 1 / the scenario\'s '
-                        'control period in lockstep (the plant\'s step rate too), 500 without')
+                        help="controller timer rate (Hz); default: 1 / the scenario's "
+                        "control period in lockstep (the plant's step rate too), 500 without")
     parser.add_argument('--time-scale', type=float,
                         help='at most this many simulated seconds per wall second (default '
                         '1 in lockstep, where the plant also waits for every answer; 0.5 '
                         'without)')
     parser.add_argument('--no-lockstep', action='store_true',
                         help='let the plant run on its wall-clock schedule whatever the '
-                        'controller does (the loop then depends on the machine\'s load)')
+                        "controller does (the loop then depends on the machine's load)")
     parser.add_argument('--vision', action='store_true',
                         help='the elbow from rendered camera frames through the vision node '
                         '(the plant publishes camera/image_raw instead of the elbow)')

@@ -1,4 +1,5 @@
-"""The loop as the rig has it: sensor sample rates and latencies, and the actuation delay.
+"""
+The loop as the rig has it: sensor sample rates and latencies, and the actuation delay.
 
 The rig does not measure, compute and act in one instant. The shoulder encoder is read by the
 drive's cycle and reaches the controller some milliseconds later; the elbow is seen by a camera
@@ -40,8 +41,12 @@ CHANNELS = ('shoulder', 'elbow')
 
 
 class Sample:
-    """One sensor reading: its channel, when it was taken and when it is delivered (s), and
-    the joint indices with their positions (rad) and rates (rad/s)."""
+    """
+    One sensor reading.
+
+    It holds its channel, when it was taken and when it is delivered (s), and the joint indices
+    with their positions (rad) and rates (rad/s).
+    """
 
     __slots__ = ('channel', 'stamp', 'delivery', 'joints', 'q', 'qd')
 
@@ -81,7 +86,8 @@ class _Channel:
 
 
 class SensorLoop:
-    """A plant behind the rig's loop: sampled, delayed sensors and a delayed actuator.
+    """
+    A plant behind the rig's loop: sampled, delayed sensors and a delayed actuator.
 
     :param plant: :class:`fmtej_sim.plant.Plant` (its ``params`` carry the timing); the loop
         owns its time from now on: advance it only through :meth:`advance`.
@@ -125,11 +131,14 @@ class SensorLoop:
                 c.take(self.plant.t, q, qd)
 
     def command(self, u: Iterable[float], t: float | None = None) -> None:
-        """Command ``u`` (N m per active joint), computed at ``t`` (default: now); it acts from
-        ``t + actuation_delay_s`` (plus jitter) until the next one acts. A command equal to the
-        last one changes nothing and is dropped (no jitter drawn, no split of the step): a
-        controller that repeats itself, or holds zero before its first step, leaves the run as
-        it was."""
+        """
+        Command ``u`` (N m per active joint), computed at ``t`` (default: now).
+
+        It acts from ``t + actuation_delay_s`` (plus jitter) until the next one acts. A command
+        equal to the last one changes nothing and is dropped (no jitter drawn, no split of the
+        step): a controller that repeats itself, or holds zero before its first step, leaves the
+        run as it was.
+        """
         u = list(u)
         if u == (self._pending[-1][1] if self._pending else self.u):
             return
@@ -145,9 +154,12 @@ class SensorLoop:
             self._pending.append((when, u))
 
     def advance(self, h: float) -> list[float]:
-        """Integrate the plant over ``h`` seconds: commands start and samples are taken at
-        their own instants on the way; the every-tick channels are read at the end. Returns
-        the torque the actuator delivered in the last piece (N m per active joint).
+        """
+        Integrate the plant over ``h`` seconds.
+
+        Commands start and samples are taken at their own instants on the way; the every-tick
+        channels are read at the end. Returns the torque the actuator delivered in the last piece
+        (N m per active joint).
 
         Without an event inside, this is one ``Plant.step(u, h)``, exactly.
         """
@@ -178,8 +190,11 @@ class SensorLoop:
         return self.tau_applied
 
     def deliveries(self, t: float | None = None) -> list[Sample]:
-        """The samples delivered by ``t`` (default: now) and not handed out before, oldest
-        first per channel (shoulder first)."""
+        """
+        Return the samples delivered by ``t`` (default: now) and not handed out before.
+
+        They come oldest first per channel (shoulder first).
+        """
         t = (self.plant.t if t is None else t) + TIME_EPS
         out = []
         for c in self._channels:

@@ -1,5 +1,8 @@
-"""``fmtej-study-loop``: how much of the rig's loop each law tolerates, and why fmtej_rig is
-configured as it is (issue #12). Writes ``OUT/delay-margins.md`` and ``OUT/figures/``.
+"""
+``fmtej-study-loop``: how much of the rig's loop each law tolerates.
+
+It also shows why fmtej_rig is configured as it is (issue #12). Writes ``OUT/delay-margins.md`` and
+``OUT/figures/``.
 
 1. **Delay margins.** Case 2 on both arms, from two starting loops (``ideal``: every sensor
    read and every command applied at each 1 ms tick; ``rig``: the rig preset's loop,
@@ -32,11 +35,10 @@ import sys
 import time
 from typing import Any
 
-import numpy as np
-
 from fmtej_sim.experiment import simulate
 from fmtej_sim.presets import LOOP_PRESETS
 from fmtej_sim.scenario import apply_override, load_scenario, parse, Scenario
+import numpy as np
 
 LAWS = ('mtej', 'mtej_i100', 'mtej_i250', 'fmtej', 'fmtej_rig')
 
@@ -80,8 +82,12 @@ BOUNDS = (
 
 def scenario_for(case: str, plant: str, loop: str, assignments: Iterable[str] = (),
                  duration: float | None = None, seed: int = 0) -> Scenario:
-    """The parsed scenario (:func:`fmtej_sim.scenario.parse`): ``case`` on ``plant`` through
-    ``loop`` (a loop preset name), then the ``assignments`` (``--set`` style)."""
+    """
+    Return the parsed scenario (:func:`fmtej_sim.scenario.parse`) for ``case``.
+
+    It is ``case`` on ``plant`` through ``loop`` (a loop preset name), then the ``assignments``
+    (``--set`` style).
+    """
     scenario = load_scenario(case)
     apply_override(scenario, f'plant={plant}')
     apply_override(scenario, f'plant.loop={loop}')
@@ -124,7 +130,11 @@ def run_all(tasks: Sequence[tuple[RunKey, str, Scenario]], jobs: int,
 
 
 def holds(metrics: Mapping[str, Any], base: Mapping[str, Any]) -> bool:
-    """True when a run's torque is quiet, its task kept and its error not grown (module doc)."""
+    """
+    Return True when a run's torque is quiet, its task kept and its error not grown.
+
+    See the module doc.
+    """
     ss, ss0 = metrics['steady_state_error_m'], base['steady_state_error_m']
     limit_time = metrics['time_at_limit_after_transient_s'] or 0.0
     quiet = max(STD_LIMIT_NM, 2.0 * base['torque_std_nm'])
@@ -134,7 +144,7 @@ def holds(metrics: Mapping[str, Any], base: Mapping[str, Any]) -> bool:
 
 
 def margin(values: Iterable[float], passed: Iterable[bool]) -> float | None:
-    """The last value up to which every value of the sweep passed, or None."""
+    """Return the last value up to which every value of the sweep passed, or None."""
     last = None
     for value, ok in zip(values, passed):
         if not ok:
@@ -154,7 +164,7 @@ def _fmt_value(field, value):
 def margin_section(lines: list[str], results: Mapping[RunKey, Mapping[str, Any]],
                    arms: Iterable[str], bases: Iterable[str],
                    sweeps: Mapping[str, Sequence[float]], figures: Path, plot: bool) -> None:
-    """The margins tables (one per arm and starting loop) and their figures."""
+    """Write the margins tables (one per arm and starting loop) and their figures."""
     for arm in arms:
         for base in bases:
             lines += [f'### Case 2 on the `{arm}` arm, starting from the `{base}` loop', '',
@@ -224,7 +234,7 @@ def _stats(values, scale=1.0, digits=3):
 
 def seeds_table(lines: list[str], results: Mapping[RunKey, Mapping[str, Any]],
                 rows: Iterable[tuple[str, RunKey]], seeds: Iterable[int]) -> None:
-    """A mean / max over seeds table of the figures the issue bounds."""
+    """Write a mean / max over seeds table of the figures the issue bounds."""
     lines += ['| run | ss error (mm) | RMS (mm) | overshoot (%) | torque std t>10 s (N m) | '
               'chatter (N m/s) | at limit after 1 s (s) | energy (N^2 m^2 s) |',
               '|---|---|---|---|---|---|---|---|']
@@ -252,7 +262,8 @@ def write_csv(path: str | Path, results: Mapping[RunKey, Mapping[str, Any]]) -> 
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog='fmtej-study-loop', description=__doc__.split('\n')[0])
+    parser = argparse.ArgumentParser(prog='fmtej-study-loop',
+                                     description=__doc__.strip().split('\n')[0])
     parser.add_argument('--out', default='results/studies/loop',
                         help='folder of delay-margins.md, figures/ and runs.csv')
     parser.add_argument('--duration', type=float, default=20.0,
@@ -315,7 +326,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         lines += [f'Through the {loop_label} loop:', '']
         seeds_table(lines, results, [(label, ('ablation', label, loop_label))
                                      for label, _ in ABLATION], seeds)
-    lines += ['## fmtej_rig and the literal fuzzy MTEJ against the issue\'s bounds', '',
+    lines += ["## fmtej_rig and the literal fuzzy MTEJ against the issue's bounds", '',
               f'Mean / max over seeds {seeds[0]}-{seeds[-1]}.', '']
     seeds_table(lines, results, [(f'{case}, {arm} arm, {loop} loop: {law}',
                                   ('bounds', case, arm, loop, law))
@@ -330,12 +341,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def page_header(args: argparse.Namespace) -> list[str]:
-    return ['# Delay margins of the laws through the rig\'s loop', '',
+    return ["# Delay margins of the laws through the rig's loop", '',
             'Generated by `fmtej-study-loop` (`bash scripts/studies.sh loop`'
             + (', `--quick`' if args.quick else '') + '); do not edit by hand. '
-            'docs/plant.md defines the loop and argues the `rig` preset\'s values; '
+            "docs/plant.md defines the loop and argues the `rig` preset's values; "
             'docs/control-laws.md explains fmtej_rig.', '',
-            f'A law holds at a setting when its commanded torque\'s std after 10 s is at most '
+            f"A law holds at a setting when its commanded torque's std after 10 s is at most "
             f'{STD_LIMIT_NM:g} N m or twice its own on the starting loop, whichever is looser, '
             'it spends at most {LIMIT_TIME_S:g} s at the +-0.5 N m limit '
             f'after the 1 s transient, min |Ja~| stays above {MIN_JA_M:g} m, and its '

@@ -1,4 +1,5 @@
-"""Keeping a real-time simulation on the wall clock (pure, no ROS).
+"""
+Keeping a real-time simulation on the wall clock (pure, no ROS).
 
 A plant that runs in real time (the rig emulator, and the plant node with ``sim_time: false``)
 steps at a fixed integration step ``dt`` from a wall-clock timer. A timer does not fire at its
@@ -30,7 +31,8 @@ timer's ordinary lateness, within the drive's 10 ms cycle."""
 
 
 class WallClockSteps:
-    """How many fixed steps a real-time simulation owes the wall clock at each callback.
+    """
+    How many fixed steps a real-time simulation owes the wall clock at each callback.
 
     Plant time is kept at whole steps of ``dt``: at the k-th step it is k dt after the anchor
     (the wall time one step before the first call). A stall longer than ``max_catch_up_s`` is
@@ -57,7 +59,7 @@ class WallClockSteps:
         self._worst = 0              # most steps one call owed since the last take_worst_lag_s
 
     def due(self) -> int:
-        """The number of steps to take now (0 when the callback came early)."""
+        """Return the number of steps to take now (0 when the callback came early)."""
         now = self._clock()
         if self._anchor is None:
             self._anchor = now - self.dt
@@ -79,13 +81,20 @@ class WallClockSteps:
         return self._anchor + (self.steps + 1) * self.dt - self._clock()
 
     def diagnostics(self) -> dict[str, float]:
-        """{behind_real_time_max_ms, dropped_real_time_s} for a node's /diagnostics: the worst
-        lag since the last call (:meth:`take_worst_lag_s`) and the plant time dropped so far."""
+        """
+        {behind_real_time_max_ms, dropped_real_time_s} for a node's /diagnostics.
+
+        They are the worst lag since the last call (:meth:`take_worst_lag_s`) and the plant time
+        dropped so far.
+        """
         return {'behind_real_time_max_ms': 1e3 * self.take_worst_lag_s(),
                 'dropped_real_time_s': self.dropped_s}
 
     def take_worst_lag_s(self) -> float:
-        """How far (s) the plant was behind the wall clock at worst since the last call: the
-        steps one callback owed beyond the one it is for."""
+        """
+        How far (s) the plant was behind the wall clock at worst since the last call.
+
+        It is measured as the steps one callback owed beyond the one it is for.
+        """
         worst, self._worst = self._worst, 0
         return max(worst - 1, 0) * self.dt

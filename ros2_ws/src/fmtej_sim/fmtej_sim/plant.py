@@ -1,4 +1,5 @@
-"""Simulated underactuated arm: rigid-body dynamics, friction, actuator and sensor effects.
+"""
+Simulated underactuated arm: rigid-body dynamics, friction, actuator and sensor effects.
 
 The plant integrates eq. (1) of the paper, ``H(q) q'' + C(q, q') = B tau_a + f(q')``, with the
 dynamics of :mod:`fmtej_controller.arm` (the model the controller uses is the same code; what
@@ -33,10 +34,9 @@ from dataclasses import dataclass, field, replace
 import math
 from typing import Any
 
-import numpy as np
-
 from fmtej_controller.arm import (dynamics_lists, holding_torques_lists, PlanarArm, rk4_lists,
                                   solve_lists)
+import numpy as np
 
 
 class PlantConfigError(ValueError):
@@ -44,8 +44,12 @@ class PlantConfigError(ValueError):
 
 
 class PlantDiverged(ArithmeticError):
-    """The simulated state stopped being finite: the parameters (a tiny inertia, an enormous
-    gain) make the integration blow up at the plant's step size."""
+    """
+    The simulated state stopped being finite.
+
+    The parameters (a tiny inertia, an enormous gain) make the integration blow up at the plant's
+    step size.
+    """
 
 
 LOOP_FIELDS = ('shoulder_rate_hz', 'shoulder_latency_s', 'shoulder_jitter_s', 'elbow_rate_hz',
@@ -69,8 +73,11 @@ def _per_joint(name, value, count):
 
 @dataclass(frozen=True)
 class PlantParams:
-    """Everything the simulated plant is made of. Per-joint tuples run over all n joints,
-    per-actuator tuples over the active joints; a single number applies to all.
+    """
+    Everything the simulated plant is made of.
+
+    Per-joint tuples run over all n joints, per-actuator tuples over the active joints; a single
+    number applies to all.
 
     :param arm: the rigid-body arm (:class:`fmtej_controller.arm.PlanarArm`).
     :param viscous: viscous friction b per joint (N m s/rad).
@@ -162,7 +169,7 @@ class PlantParams:
             i for i in range(n) if self.static[i] > 0.0 or self.coulomb[i] > 0.0))
 
     def with_changes(self, **changes: Any) -> 'PlantParams':
-        """A copy with some fields replaced (validated again)."""
+        """Return a copy with some fields replaced (validated again)."""
         if 'static' not in changes and not self._static_given:
             changes = dict(changes, static=None)
         return replace(self, **changes)
@@ -187,7 +194,8 @@ def _generalised_torque(params, tau_a):
 
 def rhs(t: float, x: Sequence[float], tau: Sequence[float], params: PlantParams,
         stuck: Iterable[int] = (), direction: Sequence[float] | None = None) -> list[float]:
-    """State derivative [q', q''] of the plant for joint torques tau (n entries, N m).
+    """
+    State derivative [q', q''] of the plant for joint torques tau (n entries, N m).
 
     :param t: time (s); the plant is time-invariant, t is accepted for the usual signature.
     :param x: state [q, q'] (2n floats).
@@ -227,7 +235,8 @@ def _derivative(params, x, drive, stuck):
 
 def rk4_step(x: Sequence[float], tau: Sequence[float], h: float, params: PlantParams,
              stuck: Iterable[int] = (), direction: Sequence[float] | None = None) -> list[float]:
-    """One classical Runge-Kutta step of :func:`rhs` over h seconds, inputs held.
+    """
+    One classical Runge-Kutta step of :func:`rhs` over h seconds, inputs held.
 
     The Coulomb friction direction is held over the step (see the module docstring), so the
     vector field is smooth within it. Runs the straight-line code generated for the arm and the
@@ -238,7 +247,8 @@ def rk4_step(x: Sequence[float], tau: Sequence[float], h: float, params: PlantPa
 
 
 class Plant:
-    """A simulated arm with state, advanced by :meth:`step` and read by :meth:`measure`.
+    """
+    A simulated arm with state, advanced by :meth:`step` and read by :meth:`measure`.
 
     :param params: :class:`PlantParams`.
     :param q0: initial joint angles (rad), n values; ``qd0`` initial rates (rad/s).
@@ -255,7 +265,7 @@ class Plant:
         self.x = [float(v) for v in q0] + [float(v) for v in qd0]
         if not all(math.isfinite(v) for v in self.x):
             raise PlantConfigError('initial state must be finite')
-        self.stuck = set(i for i in params._sticky if self.x[n + i] == 0.0)
+        self.stuck = {i for i in params._sticky if self.x[n + i] == 0.0}
         self._rng = np.random.default_rng(seed)
         self._noise = []
         self._encoder_side = [self.x[j] for j in params.arm.active]
@@ -277,7 +287,8 @@ class Plant:
         return self.x[self.params.arm.n:]
 
     def _release(self, tau):
-        """Release stuck joints whose holding torque exceeds their stiction level.
+        """
+        Release stuck joints whose holding torque exceeds their stiction level.
 
         The holding torque of stuck joint s is the friction that row s of eq. (1) needs for
         q''_s = 0 while the free joints accelerate (with their own friction). The joint with
@@ -308,7 +319,8 @@ class Plant:
         return released
 
     def _substep(self, tau, h):
-        """Integrate h seconds, locating up to ``event_splits`` stops of sliding joints.
+        """
+        Integrate h seconds, locating up to ``event_splits`` stops of sliding joints.
 
         Each pass releases the stuck joints whose holding torque exceeds their stiction, holds
         the kinetic friction direction, and takes one RK4 step over the time left. If a sliding
@@ -377,18 +389,26 @@ class Plant:
         if not math.isfinite(sum(self.x)):
             raise PlantDiverged(
                 f'the simulated arm diverged at t = {self.t:.4f} s (its state is no longer '
-                'finite): check the arm\'s masses and inertias against the gains and the '
+                "finite): check the arm's masses and inertias against the gains and the "
                 'torque limit, or raise substeps')
         return tau_a
 
     def _gauss(self):
-        """A standard normal sample from the seeded stream (drawn in blocks: cheap per call)."""
+        """
+        Return a standard normal sample from the seeded stream.
+
+        It is drawn in blocks: cheap per call.
+        """
         if not self._noise:
             self._noise = self._rng.standard_normal(4096).tolist()
         return self._noise.pop()
 
     def measure(self) -> tuple[list[float], list[float]]:
-        """What the sensors read now: (q, q') lists with backlash, quantisation and noise."""
+        """
+        Return what the sensors read now.
+
+        That is (q, q') lists with backlash, quantisation and noise.
+        """
         p = self.params
         n = p.arm.n
         x = self.x

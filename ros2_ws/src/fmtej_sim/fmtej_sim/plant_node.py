@@ -1,4 +1,5 @@
-"""Plant node: the simulated arm as ROS 2 topics (docs/graph.md).
+"""
+Plant node: the simulated arm as ROS 2 topics (docs/graph.md).
 
 Advances :class:`fmtej_sim.plant.Plant` at ``rate_hz`` through :class:`fmtej_sim.loop.SensorLoop`
 (the loop's timing comes with the plant's fields: ``shoulder_rate_hz``, ``shoulder_latency_s``,
@@ -31,19 +32,8 @@ import math
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-import rclpy
-from rclpy.clock import Clock, ClockType
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
-from rclpy.node import Node
-from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
-from rclpy.time import Time
-from rosgraph_msgs.msg import Clock as ClockMsg
-from sensor_msgs.msg import CameraInfo, Image, JointState
-from std_msgs.msg import Float64MultiArray, Int64MultiArray
-import yaml
-
-from fmtej_controller.node_runner import diagnostics_message, effort_command, run_node
 from fmtej_controller.controller_settings import JOINT_NAMES
+from fmtej_controller.node_runner import diagnostics_message, effort_command, run_node
 from fmtej_controller.sampling import stamp_to_ns, time_to_ns
 from fmtej_sim.actuation import ActuationDelays, delay_summary
 from fmtej_sim.camera import Camera, camera_params, image_fields
@@ -52,10 +42,20 @@ from fmtej_sim.pacing import WallClockSteps
 from fmtej_sim.plant import Plant
 from fmtej_sim.presets import build_plant, preset_names
 from fmtej_sim.scenario import plant_fields
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
+from rclpy.time import Time
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import CameraInfo, Image, JointState
+from std_msgs.msg import Float64MultiArray, Int64MultiArray
+import yaml
 
 
 def _mapping(text, name):
-    """An ``*_overrides`` YAML text as a dict, or a ValueError saying what is wrong."""
+    """Return an ``*_overrides`` YAML text as a dict, or a ValueError saying what is wrong."""
     try:
         value = yaml.safe_load(text) or {}
     except yaml.YAMLError as exc:
@@ -71,7 +71,7 @@ class PlantNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('fmtej_plant', **kwargs)
-        ro = dict(read_only=True)
+        ro = {'read_only': True}
         self.declare_parameter('preset', 'rig', ParameterDescriptor(
             description=f'plant preset: {", ".join(preset_names())}', **ro))
         self.declare_parameter('plant_overrides', '{}', ParameterDescriptor(
@@ -101,9 +101,9 @@ class PlantNode(Node):
             'step', **ro))
         self.declare_parameter('lockstep', False, ParameterDescriptor(
             description='sim time only: after each step that delivered a sample, announce a '
-            'tick on sim/lockstep and wait for the controller\'s answer to it on '
-            'fmtej/state before stepping on, so the loop\'s delay is the modelled one '
-            'whatever the machine\'s load; the controller runs with lockstep too', **ro))
+            "tick on sim/lockstep and wait for the controller's answer to it on "
+            "fmtej/state before stepping on, so the loop's delay is the modelled one "
+            "whatever the machine's load; the controller runs with lockstep too", **ro))
         self.declare_parameter('lockstep_timeout_s', 2.0, ParameterDescriptor(
             description='wall-clock seconds to wait for an answer in lockstep; then the step '
             'goes on with the last command, counted and reported (a dead controller must not '
@@ -250,8 +250,12 @@ class PlantNode(Node):
         return self._time_msg(self._plant.t)
 
     def _time_msg(self, t):
-        """A header stamp for plant time ``t`` (s): the sim time itself, or in real time the
-        node clock now shifted by how far ``t`` lies behind the plant's present."""
+        """
+        Return a header stamp for plant time ``t`` (s).
+
+        It is the sim time itself, or in real time the node clock now shifted by how far ``t`` lies
+        behind the plant's present.
+        """
         if self._sim_time:
             return Time(nanoseconds=time_to_ns(t)).to_msg()
         now = self.get_clock().now()
@@ -259,7 +263,7 @@ class PlantNode(Node):
                     clock_type=now.clock_type).to_msg()
 
     def _ready(self):
-        """False while the graph this plant waits for is not matched yet."""
+        """Return False while the graph this plant waits for is not matched yet."""
         if self._waiting_for <= 0:
             return True
         if (self._shoulder_pub.get_subscription_count() < self._waiting_for
@@ -321,8 +325,11 @@ class PlantNode(Node):
         return True
 
     def _publish_now(self, applied):
-        """The clock, the true state and the samples delivered by now; in lockstep, the tick
-        that any delivery opens."""
+        """
+        Publish the clock, the true state and the samples delivered by now.
+
+        In lockstep, also the tick that any delivery opens.
+        """
         stamp = self._stamp()
         if self._clock_pub is not None:
             self._clock_pub.publish(ClockMsg(clock=stamp))
@@ -358,8 +365,11 @@ class PlantNode(Node):
             self._waiting = (self._ticks, time.monotonic())
 
     def _film(self, stamp):
-        """A frame every camera period, of the state now (mid-exposure), stamped now and
-        published ``latency_s`` later, with its CameraInfo."""
+        """
+        Film a frame every camera period, of the state now (mid-exposure).
+
+        The frame is stamped now and published ``latency_s`` later, with its CameraInfo.
+        """
         t = self._plant.t
         if t >= self._next_frame - 1e-9:
             self._next_frame += self._camera.period_s

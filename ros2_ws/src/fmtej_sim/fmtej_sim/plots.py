@@ -1,4 +1,5 @@
-"""PNG figures of closed-loop runs, in the style of the paper's Figs. 6-9.
+"""
+PNG figures of closed-loop runs, in the style of the paper's Figs. 6-9.
 
 Input columns are 1-D numpy arrays of equal length keyed by the names the simulation logs:
 ``'t'`` (s), ``'y'``, ``'y_des'``, ``'e'`` (m; ``'e_true'`` is drawn instead where given),
@@ -105,8 +106,12 @@ def _finish(ax: Axes, ylabel: str, drawn: bool, *, legend: bool = True) -> None:
 
 
 def _error(columns: Columns, n: int, who: str) -> np.ndarray | None:
-    """The task error to draw (m): the true one (``e_true``, offline runs) where it was
-    logged, else the controller's ``e``, else ``y_des - y``."""
+    """
+    Return the task error to draw (m).
+
+    The true one (``e_true``, offline runs) where it was logged, else the controller's ``e``, else
+    ``y_des - y``.
+    """
     for key in ('e_true', 'e'):
         e = _column(columns, key, n, who)
         if e is not None:
@@ -131,8 +136,11 @@ def _save(fig: Figure, out_path: str | Path) -> Path:
 
 
 def _new_figure(rows: int, height: float, *, zoom: bool = False) -> tuple[Figure, list[Axes]]:
-    """A figure of ``rows`` panels over a shared time axis, and with ``zoom`` one more below
-    them with a time axis of its own."""
+    """
+    Make a figure of ``rows`` panels over a shared time axis.
+
+    With ``zoom`` it has one more below them with a time axis of its own.
+    """
     fig = Figure(figsize=(9.0, height), layout='constrained')
     if not zoom:
         axes = fig.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
@@ -147,7 +155,8 @@ def _new_figure(rows: int, height: float, *, zoom: bool = False) -> tuple[Figure
 
 def zoom_window(t_first: float, t_last: float, torque_window_s: float | None = TORQUE_WINDOW_S,
                 zoom_s: float = ZOOM_S) -> tuple[float, float]:
-    """The time span of the torque zoom panel, s.
+    """
+    Return the time span of the torque zoom panel, s.
 
     :param t_first: first sample time of the run(s), s.
     :param t_last: last sample time, s.
@@ -184,8 +193,10 @@ def plot_error_and_torque(runs: Mapping[str, Columns], out_path: str | Path, tit
                           torque_limit: float | None = None,
                           torque_window_s: float | None = TORQUE_WINDOW_S,
                           zoom_s: float = ZOOM_S) -> Path:
-    """Compare controllers as in Figs. 6-7: task error, output against reference, torque,
-    and a zoom on the torque.
+    """
+    Compare controllers as in Figs. 6-7.
+
+    Panels: task error, output against reference, torque, and a zoom on the torque.
 
     :param runs: controller name -> columns (see the module docstring); drawn in this order.
     :param out_path: PNG file to write (parent folders are created).
@@ -253,7 +264,8 @@ def plot_error_and_torque(runs: Mapping[str, Columns], out_path: str | Path, tit
 
 
 def plot_fuzzy_internals(columns: Columns, out_path: str | Path, title: str) -> Path:
-    """Fuzzy internals of one controller as in Figs. 8-9.
+    """
+    Fuzzy internals of one controller as in Figs. 8-9.
 
     Panels: error rate ``e'`` (m/s); error acceleration ``e''`` (m/s^2); fuzzy outputs ``D1``
     (integrator, eq. 13) and ``D2`` (damping); the integral command ``kI~ * int e dt``
@@ -299,8 +311,10 @@ def plot_fuzzy_internals(columns: Columns, out_path: str | Path, title: str) -> 
 def plot_controller(columns: Columns, out_dir: str | Path, name: str, title: str, *,
                     torque_window_s: float | None = TORQUE_WINDOW_S,
                     zoom_s: float = ZOOM_S) -> Path:
-    """One controller's run: ``y`` against ``y_des``, the error, the torques, and a zoom on
-    the torques.
+    """
+    One controller's run: ``y`` against ``y_des``, the error, and the torques.
+
+    With a zoom on the torques.
 
     :param columns: the controller's columns (see the module docstring).
     :param out_dir: folder to write ``plot.png`` into (created if missing).

@@ -1,4 +1,5 @@
-"""Plant presets: the paper's section-5 arm (Table 5) and a rig-like arm.
+"""
+Plant presets: the paper's section-5 arm (Table 5) and a rig-like arm.
 
 Numbers the paper gives are marked (paper); the others are this project's choices, argued in
 docs/plant.md. A preset is a dict of PlantParams fields (with the arm as a dict of PlanarArm
@@ -94,21 +95,25 @@ def loop_names() -> tuple[str, ...]:
 
 
 def loop_preset(name: str) -> dict[str, float]:
-    """The timing fields of a loop of :data:`LOOP_PRESETS` (a copy)."""
+    """Return the timing fields of a loop of :data:`LOOP_PRESETS` (a copy)."""
     if name not in LOOP_PRESETS:
         raise PlantConfigError(f'unknown loop {name!r}; choose one of {loop_names()}')
     return dict(LOOP_PRESETS[name])
 
 
 def preset_dict(name: str) -> dict[str, Any]:
-    """A deep copy of a preset's fields, to be overridden and passed to :func:`build_plant`."""
+    """
+    Return a deep copy of a preset's fields.
+
+    It is to be overridden and passed to :func:`build_plant`.
+    """
     if name not in PRESETS:
         raise PlantConfigError(f'unknown plant preset {name!r}; choose one of {preset_names()}')
     return copy.deepcopy(PRESETS[name])
 
 
 def build_plant(fields: dict[str, Any]) -> PlantParams:
-    """PlantParams from a dict of fields (as in :data:`PRESETS`); unknown keys are errors."""
+    """Build PlantParams from a dict of fields (as in :data:`PRESETS`); unknown keys are errors."""
     fields = dict(fields)
     arm_fields = dict(fields.pop('arm'))
     known_arm = {'lengths', 'com', 'masses', 'inertias', 'active', 'task', 'gravity'}

@@ -1,4 +1,5 @@
-"""Recorder node: the fmtej topics into a rosbag2 bag, written with ``rosbags`` (issue #4).
+"""
+Recorder node: the fmtej topics into a rosbag2 bag, written with ``rosbags`` (issue #4).
 
 There is no rosbag2_py wheel, so this node plays the part of ``ros2 bag record`` in the wheel
 environment (on the rig ``ros2 bag record`` works as well, and :mod:`fmtej_sim.analyze` reads
@@ -40,6 +41,9 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from fmtej_interfaces.msg import ControllerState
+from fmtej_sim.bag_integrity import Digest, write_integrity
+from fmtej_sim.bag_paths import DEFAULT_BAG_PATH, new_bag_path, TIME_FIELD
+from fmtej_sim.bag_types import fmtej_typestore
 from geometry_msgs.msg import PointStamped
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
 import rclpy
@@ -55,10 +59,6 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Float64MultiArray
 from tf2_msgs.msg import TFMessage
-
-from fmtej_sim.bag_integrity import Digest, write_integrity
-from fmtej_sim.bag_types import fmtej_typestore
-from fmtej_sim.bag_paths import DEFAULT_BAG_PATH, new_bag_path, TIME_FIELD
 
 # The topics of the fmtej graph (docs: DESIGN topic table): name -> (message class, sensor).
 # Sensor streams are published best effort, so the recorder asks for best effort there (a
@@ -98,7 +98,8 @@ class RecorderConfigError(ValueError):
 
 
 def ros_type_name(msg_class):
-    """The ROS 2 type name of a generated message class, e.g. ``'sensor_msgs/msg/JointState'``.
+    """
+    Return the ROS 2 type name of a generated message class, e.g. ``'sensor_msgs/msg/JointState'``.
 
     :param msg_class: a message class such as :class:`sensor_msgs.msg.JointState`.
     """
@@ -106,7 +107,8 @@ def ros_type_name(msg_class):
 
 
 def lookup_topic(name):
-    """(message class, sensor stream) of one of our topics, by its name as given.
+    """
+    (message class, sensor stream) of one of our topics, by its name as given.
 
     A leading slash is optional for the relative names of :data:`TOPIC_TYPES`.
 
@@ -130,7 +132,8 @@ def _qos_enum(enum, policy):
 
 
 def bag_qos(profile):
-    """A :class:`rclpy.qos.QoSProfile` as the :class:`rosbags.interfaces.Qos` a bag stores.
+    """
+    Return a :class:`rclpy.qos.QoSProfile` as the :class:`rosbags.interfaces.Qos` a bag stores.
 
     Durations become (sec, nsec); an infinite one (2^63 - 1 ns) stays as rosbag2 writes it,
     9223372036 s 854775807 ns.
@@ -149,7 +152,7 @@ class RecorderNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('fmtej_recorder', **kwargs)
-        ro = dict(read_only=True)
+        ro = {'read_only': True}
         self.declare_parameter('bag_path', DEFAULT_BAG_PATH, ParameterDescriptor(
             description='output bag folder (must not exist yet); {time} in it is the start '
             'time (YYYY_MM_DD-HH_MM_SS), a new folder for each run', **ro))
@@ -262,7 +265,8 @@ class RecorderNode(Node):
             self._check_disk()
 
     def drain(self, executor, timeout_s=DRAIN_TIMEOUT_S):
-        """Take the messages DDS has already delivered to this node, then return.
+        """
+        Take the messages DDS has already delivered to this node, then return.
 
         Called after a stop request: what the readers have acknowledged sits in the
         executor's queue and would be lost if the bag were closed now. Stops at the first

@@ -1,4 +1,5 @@
-"""Regenerate docs/reproduction.md: every claim of the paper as a measured row, with verdicts.
+"""
+Regenerate docs/reproduction.md: every claim of the paper as a measured row, with verdicts.
 
 ``fmtej-reproduce [--out docs] [--quick]`` runs, on the simulated arm,
 
@@ -26,10 +27,9 @@ import time
 from types import ModuleType
 from typing import Any
 
-import numpy as np
-
 from fmtej_sim.experiment import simulate
 from fmtej_sim.scenario import apply_override, load_scenario, parse, Scenario
+import numpy as np
 
 PAPER_LAWS = ('mtej', 'mtej_i100', 'mtej_i250', 'fmtej')
 
@@ -39,17 +39,17 @@ simulation) and through the rig's loop (docs/plant.md, 'The loop')."""
 
 RULES = {
     'keeps_error': 'plain MTEJ keeps a steady-state error: its error is >= 1 mm and >= 5x the '
-                   'fuzzy controller\'s',
-    'integrator_removes': 'a fixed integrator removes it: its error is <= 1/3 of plain MTEJ\'s',
-    'integrator_overshoots': 'a fixed integrator overshoots: overshoot >= plain MTEJ\'s + 5 '
+                   "fuzzy controller's",
+    'integrator_removes': "a fixed integrator removes it: its error is <= 1/3 of plain MTEJ's",
+    'integrator_overshoots': "a fixed integrator overshoots: overshoot >= plain MTEJ's + 5 "
                              'points',
-    'fuzzy_removes': 'the fuzzy version removes it: its error is <= 1/3 of plain MTEJ\'s',
+    'fuzzy_removes': "the fuzzy version removes it: its error is <= 1/3 of plain MTEJ's",
     'fuzzy_least_overshoot': 'the fuzzy version has the least overshoot of the integrating '
                              'controllers: >= 2 points below both fixed integrators',
     'fuzzy_fastest': 'the fuzzy version settles first (1 mm band) among the integrating '
                      'controllers',
     'integral_quiet': 'the integral command is almost inactive in the transient: its mean '
-                      'magnitude there is below 20 % of the proportional action\'s',
+                      "magnitude there is below 20 % of the proportional action's",
 }
 
 
@@ -81,7 +81,8 @@ def transient_end(cols: Mapping[str, np.ndarray]) -> float:
 
 def integral_share(cols: Mapping[str, np.ndarray],
                    kp: float) -> tuple[float, float, float, float, float]:
-    """How active the integral command is during the transient.
+    """
+    How active the integral command is during the transient.
 
     :returns: (transient end s; kI~ int e there (N); its final value (N, mean over the last
         2 s); their ratio, the fraction of the final value built in the transient (NaN when
@@ -125,7 +126,8 @@ class Report:
 
 def case_section(report: Report, plot: ModuleType, case: str, plant: str, duration: float,
                  loop: str) -> tuple[dict[str, dict[str, bool | None]], dict[str, dict[str, Any]]]:
-    """Cases 1/2 on one plant through one loop: table, figures, claim verdicts.
+    """
+    Cases 1/2 on one plant through one loop: table, figures, claim verdicts.
 
     The paper's four laws and fmtej_rig; returns ({'fmtej': verdicts, 'fmtej_rig': verdicts},
     rows), the verdicts of the paper's claims with each fuzzy controller in the fuzzy role.
@@ -189,7 +191,7 @@ def case_section(report: Report, plot: ModuleType, case: str, plant: str, durati
 def claim_verdicts(rows: Mapping[str, Mapping[str, Any]],
                    runs: Mapping[str, Mapping[str, np.ndarray]], fuzzy: str, kp: float,
                    point: bool) -> dict[str, bool | None]:
-    """The paper's claims on one run set, with controller ``fuzzy`` as the fuzzy MTEJ."""
+    """Judge the paper's claims on one run set, with controller ``fuzzy`` as the fuzzy MTEJ."""
     ss = {n: rows[n]['steady_state_error_m'] for n in rows}
     over = {n: rows[n]['overshoot_percent'] for n in rows}
     settle = {n: rows[n]['settling_time_abs_s'] for n in rows}
@@ -253,9 +255,9 @@ def section5(report: Report,
 
 
 AMBIGUITIES = (
-    ('e_max, e\'_max', (('3 mm, 30 mm/s (default)', ()),
-                        ('3 m, 30 m/s (literal)', ('controller.e_max=3.0',
-                                                   'controller.de_max=30.0')))),
+    ("e_max, e'_max", (('3 mm, 30 mm/s (default)', ()),
+                       ('3 m, 30 m/s (literal)', ('controller.e_max=3.0',
+                                                  'controller.de_max=30.0')))),
     ('L1/L2 reading', (('b (default)', ()), ('a', ('controller.l_reading=a',)))),
     ('tau^_{t-dt}', (('raw, before saturation and filter (default)', ()),
                      ('applied, after them', ('controller.memory_source=applied',)))),
@@ -263,14 +265,14 @@ AMBIGUITIES = (
                           ('20 Hz', ('controller.filter_cutoff_hz=20',)),
                           ('200 Hz', ('controller.filter_cutoff_hz=200',)))),
     ('control period', (('1 ms (default)', ()), ('2 ms', ('control_period=0.002',
-                                                         'controller.filter_cutoff_hz=100')),
+                                                          'controller.filter_cutoff_hz=100')),
                         ('5 ms', ('control_period=0.005', 'controller.filter_cutoff_hz=50')))),
 )
 
 
 def ambiguity_section(report: Report, plant: str, duration: float) -> None:
     report.add(f'## The open readings, both ways (case 2, `{plant}` arm, {duration:g} s)', '',
-               'Each cell: steady-state error (mm) / overshoot (%). The paper\'s reported '
+               "Each cell: steady-state error (mm) / overshoot (%). The paper's reported "
                'behaviour is: plain MTEJ keeps an error, the fixed integrators remove it with '
                'overshoot, the fuzzy version removes it with the least overshoot. "paper '
                'pattern" counts how many of those four statements a reading gives (rules '
@@ -342,7 +344,8 @@ def classify(cols: Mapping[str, np.ndarray], metrics: Mapping[str, Any],
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog='fmtej-reproduce', description=__doc__.split('\n')[0])
+    parser = argparse.ArgumentParser(prog='fmtej-reproduce',
+                                     description=__doc__.strip().split('\n')[0])
     parser.add_argument('--out', default='docs', help='folder of reproduction.md and figures/')
     parser.add_argument('--quick', action='store_true',
                         help='shorter runs and fewer sweeps (a smoke test, not the report)')
@@ -351,13 +354,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     report = Report(args.out, log=lambda text: print(text, flush=True))
     start = time.perf_counter()
     long = 10.0 if args.quick else 30.0
-    report.add('# Reproduction of the paper\'s claims', '',
+    report.add("# Reproduction of the paper's claims", '',
                'Generated by `fmtej-reproduce` (run it with `bash scripts/reproduce.sh`); do not '
                'edit by hand. Every number comes from the simulated arm of docs/plant.md with the '
                'defaults of docs/control-laws.md unless a row says otherwise. Steady-state '
                'error = mean |e| over the last 2 s; overshoot in % of the point-to-point step; '
                'settling times from the start of the run.', '')
-    report.add('## Cases 1 and 2 from the paper\'s initial state', '',
+    report.add("## Cases 1 and 2 from the paper's initial state", '',
                'q = (-0.68, 1.57) rad at rest; Table-4 gains (kP 40, kD 70; kI 100, 250, 350).'
                ' The rig-like arm has Coulomb friction with stiction (0.05/0.06 N m at the '
                'joint), '
@@ -375,7 +378,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ki_sweep(report, 'table5', long, gains)
     pairs = sorted({(c, p) for c, p, _ in summary}, key=lambda k: (k[1] != 'rig', k[0]))
     report.add('## Verdicts', '',
-               'Each cell: on the ideal loop / through the rig\'s loop / through the rig\'s loop '
+               "Each cell: on the ideal loop / through the rig's loop / through the rig's loop "
                'with fmtej_rig as the fuzzy controller (- where a claim has no meaning for a '
                'tracking case).', '',
                '| claim | ' + ' | '.join(f'{c} {p}' for c, p in pairs) + ' |',

@@ -1,4 +1,5 @@
-"""Rig emulator node: the simulated arm behind an emulated Faulhaber drive on a pty (issue #6).
+"""
+Rig emulator node: the simulated arm behind an emulated Faulhaber drive on a pty (issue #6).
 
 Hosts :class:`fmtej_sim.plant.Plant` in real time (a thread stepping it at ``rate_hz`` on the
 wall clock, as many steps as the wall clock has run on: :mod:`fmtej_sim.pacing`) and a
@@ -21,15 +22,6 @@ import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
-from rclpy.qos import (DurabilityPolicy, qos_profile_sensor_data, QoSProfile,
-                       ReliabilityPolicy)
-from sensor_msgs.msg import JointState
-from std_msgs.msg import String
-from std_srvs.srv import Trigger
-
 from fmtej_controller.controller_settings import JOINT_NAMES
 from fmtej_controller.node_runner import diagnostics_message, run_node
 from fmtej_sim.actuation import delay_summary
@@ -38,6 +30,14 @@ from fmtej_sim.faulhaber_emulator import (EmulatedDrive, EmulatedRig, FaulhaberE
 from fmtej_sim.pacing import WallClockSteps
 from fmtej_sim.plant import Plant
 from fmtej_sim.presets import build_plant, loop_preset, preset_dict, preset_names
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.qos import (DurabilityPolicy, qos_profile_sensor_data, QoSProfile,
+                       ReliabilityPolicy)
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
 
 MOTOR = (('torque_constant_nm_per_a', 'torque_constant'),
          ('back_emf_v_per_rpm', 'back_emf_constant'), ('resistance_ohm', 'resistance'),
@@ -54,7 +54,7 @@ class RigEmulatorNode(Node):
         # default 5 ms switch interval every answer waited for it (measured: 5 ms round trips
         # instead of 1.4 ms at 115200 baud).
         sys.setswitchinterval(2e-4)
-        ro = dict(read_only=True)
+        ro = {'read_only': True}
         self.declare_parameter('preset', 'rig', ParameterDescriptor(
             description=f'plant preset: {", ".join(preset_names())}', **ro))
         self.declare_parameter('initial_q', [-0.68, 1.57], ParameterDescriptor(
@@ -71,8 +71,8 @@ class RigEmulatorNode(Node):
         self.declare_parameter('answer_latency_s', 2e-4, ParameterDescriptor(
             description='emulated drive processing time per request (s)', **ro))
         self.declare_parameter('speed_delay_s', 0.0, ParameterDescriptor(
-            description='GN reports the speed this much older than POS\'s position (s; '
-                        'a real drive\'s speed filter, unknown: docs/drive.md)', **ro,
+            description="GN reports the speed this much older than POS's position (s; "
+                        "a real drive's speed filter, unknown: docs/drive.md)", **ro,
             floating_point_range=[FloatingPointRange(from_value=0.0, to_value=0.1)]))
         self.declare_parameter('link_path', '', ParameterDescriptor(
             description='if set, a symlink to the pty at this path', **ro))
@@ -130,8 +130,12 @@ class RigEmulatorNode(Node):
                                f'joint_offset_rad:={self._rig.joint_offset!r}')
 
     def _run_plant(self):
-        """The plant's real-time loop: sleep until the next step is due, then take the steps
-        the wall clock has run on (pacing.py), publish, repeat until the node goes."""
+        """
+        Run the plant's real-time loop.
+
+        Sleep until the next step is due, then take the steps the wall clock has run on
+        (pacing.py), publish, repeat until the node goes.
+        """
         try:
             while self._running:
                 wait = self._pace.until_next()
@@ -163,7 +167,11 @@ class RigEmulatorNode(Node):
             pub.publish(msg)
 
     def _publish_diagnostics(self):
-        """The drive's actuation delay over the last second (position answer to U or V)."""
+        """
+        Publish the drive's actuation delay over the last second.
+
+        The delay runs from the position answer to U or V.
+        """
         self._diag_pub.publish(diagnostics_message(
             self, 'fmtej_rig_emulator', 'emulated drive ' +
             ('enabled' if self._drive.enabled else 'disabled'),

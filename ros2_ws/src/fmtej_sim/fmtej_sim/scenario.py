@@ -1,4 +1,5 @@
-"""Scenarios: plant, controller settings, trajectory, initial state, timing.
+"""
+Scenarios: plant, controller settings, trajectory, initial state, timing.
 
 A scenario is written as a mapping with the keys of :data:`SCENARIO_KEYS` (documented with
 units in docs/scenarios.md). The built-ins reproduce the paper's cases; a YAML file may name one
@@ -20,18 +21,17 @@ from pathlib import Path
 import re
 from typing import Any, Mapping, Sequence
 
-import yaml
-
 from fmtej_controller.arm import PlanarArm
 from fmtej_controller.fuzzy import breakpoints_for_reading, FuzzyParams
 from fmtej_controller.laws import DEFAULT_FUZZY_READING, LAW_NAMES, LawConfig, VARIANT_NAMES
 from fmtej_controller.metrics import check_metric_options, MetricsError
 from fmtej_controller.observer import ObserverConfig
 from fmtej_controller.registry import (build_controller, config_class, config_fields,
-                                       CONTROLLER_NAMES, controller_config, SHARED_FIELDS)
+                                       controller_config, CONTROLLER_NAMES, SHARED_FIELDS)
 from fmtej_controller.trajectories import TaskTrajectory, trajectory_from_spec
 from fmtej_sim.plant import PlantParams
 from fmtej_sim.presets import build_plant, loop_preset, preset_dict, preset_names
+import yaml
 
 
 class ScenarioError(ValueError):
@@ -103,9 +103,12 @@ more than the memory available is refused before it starts."""
 
 
 class _Loader(yaml.SafeLoader):
-    """YAML as a scenario reads it: ``1e-3`` and ``2.0e9`` are floats too (YAML 1.2). PyYAML's
-    YAML 1.1 rules read them as strings, so ``--set controller.kp=1e3`` failed with a type
-    error about a string."""
+    """
+    YAML as a scenario reads it: ``1e-3`` and ``2.0e9`` are floats too (YAML 1.2).
+
+    PyYAML's YAML 1.1 rules read them as strings, so ``--set controller.kp=1e3`` failed with a type
+    error about a string.
+    """
 
 
 _Loader.add_implicit_resolver(
@@ -114,8 +117,11 @@ _Loader.add_implicit_resolver(
 
 
 def load_yaml(text: str, where: str) -> Any:
-    """Plain data from YAML ``text``; a syntax error is a ScenarioError naming ``where`` and
-    the line and column."""
+    """
+    Plain data from YAML ``text``.
+
+    A syntax error is a ScenarioError naming ``where`` and the line and column.
+    """
     try:
         return yaml.load(text, Loader=_Loader)     # a SafeLoader: plain data only
     except yaml.YAMLError as exc:
@@ -130,7 +136,7 @@ def builtin_names() -> tuple[str, ...]:
 
 
 def load_scenario(name_or_path: str) -> dict[str, Any]:
-    """The scenario mapping for a built-in name or a YAML file path, fully validated."""
+    """Return the scenario mapping for a built-in name or a YAML file path, fully validated."""
     if name_or_path in BUILTIN:
         scenario = copy.deepcopy(BUILTIN[name_or_path])
     else:
@@ -196,7 +202,7 @@ def apply_override(scenario: dict[str, Any], assignment: str) -> None:
 
 
 def plant_fields(scenario: Mapping[str, Any]) -> dict[str, Any]:
-    """The PlantParams field dict of the scenario's plant (preset plus overrides)."""
+    """Return the PlantParams field dict of the scenario's plant (preset plus overrides)."""
     spec = scenario['plant']
     if isinstance(spec, str):
         spec = {'preset': spec}
@@ -217,7 +223,8 @@ def plant_fields(scenario: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def controller_config_for(scenario: Mapping[str, Any], name: str, plant: PlantParams) -> Any:
-    """The configuration of controller ``name`` in this scenario (preset < common < specific).
+    """
+    Return the configuration of controller ``name`` in this scenario (preset < common < specific).
 
     ``controller`` holds settings of the paper's laws (LawConfig fields); the neural-network
     baseline takes from it only the fields every controller shares (torque limit, command
@@ -270,8 +277,12 @@ def controller_config_for(scenario: Mapping[str, Any], name: str, plant: PlantPa
 
 
 def _observer_config(name, spec):
-    """``controller.observer``: null (no observer) or a mapping of ObserverConfig fields over
-    the controller's own observer (or the defaults, for a law that has none)."""
+    """
+    ``controller.observer``: null (no observer) or a mapping of ObserverConfig fields.
+
+    The mapping's fields apply over the controller's own observer (or the defaults, for a law that
+    has none).
+    """
     if spec is None or isinstance(spec, ObserverConfig):
         return spec
     if not isinstance(spec, dict):
@@ -287,7 +298,11 @@ def _observer_config(name, spec):
 
 def initial_state(scenario: Mapping[str, Any],
                   arm: PlanarArm) -> tuple[list[float], list[float]]:
-    """(q0, qd0) lists from the scenario's initial_state (IK for an end-effector start)."""
+    """
+    Return the (q0, qd0) lists from the scenario's ``initial_state``.
+
+    It uses IK for an end-effector start.
+    """
     spec = scenario['initial_state']
     if not isinstance(spec, dict):
         raise ScenarioError('initial_state must be a mapping')
@@ -328,7 +343,8 @@ def two_link_inverse_kinematics(lengths: Sequence[float], x: float, y: float,
 
 @dataclasses.dataclass(frozen=True)
 class Scenario:
-    """A scenario read once by :func:`parse`: every field checked and built.
+    """
+    A scenario read once by :func:`parse`: every field checked and built.
 
     :param source: the mapping it was parsed from (plain data: what a graph hands its nodes).
     """
@@ -349,19 +365,22 @@ class Scenario:
 
     @property
     def plant_label(self) -> str:
-        """The plant as the scenario names it: a preset, or its mapping as JSON."""
+        """Return the plant as the scenario names it: a preset, or its mapping as JSON."""
         plant = self.source['plant']
         return plant if isinstance(plant, str) else json.dumps(plant, sort_keys=True)
 
     def config(self, name: str) -> Any:
-        """The configuration of controller ``name`` in this scenario (those of
-        :attr:`controllers` were built by :func:`parse`; another is built now)."""
+        """
+        Return the configuration of controller ``name`` in this scenario.
+
+        Those of :attr:`controllers` were built by :func:`parse`; another is built now.
+        """
         if name in self.configs:
             return self.configs[name]
         return _converted(lambda: controller_config_for(self.source, name, self.plant))
 
     def controller(self, name: str) -> Any:
-        """A fresh controller object of ``name`` for this scenario's arm."""
+        """Return a fresh controller object of ``name`` for this scenario's arm."""
         return build_controller(self.plant.arm, self.config(name))
 
     def __reduce__(self):
@@ -371,8 +390,11 @@ class Scenario:
 
 
 def controller_names(names: Any) -> tuple[str, ...]:
-    """The controller names of a list, ``all`` expanded to the paper's six laws and fmtej_rig
-    (then the list's other names); a ScenarioError for an empty list or an unknown name."""
+    """
+    Return the controller names of a list, ``all`` expanded to the paper's six laws and fmtej_rig.
+
+    The list's other names follow them; an empty list or an unknown name is a ScenarioError.
+    """
     if isinstance(names, str) or not isinstance(names, (list, tuple)) or not names:
         raise ScenarioError(f'controllers must be a non-empty list of {CONTROLLER_NAMES} or '
                             f'all, got {names!r}')
@@ -396,7 +418,7 @@ def _converted(build):
 
 
 def available_memory_b() -> int | None:
-    """MemAvailable of /proc/meminfo in bytes, or None where there is none."""
+    """Return MemAvailable of /proc/meminfo in bytes, or None where there is none."""
     try:
         with open('/proc/meminfo', encoding='ascii') as handle:
             for line in handle:
@@ -408,8 +430,11 @@ def available_memory_b() -> int | None:
 
 
 def parse(scenario: Mapping[str, Any]) -> Scenario:
-    """The :class:`Scenario` of a mapping, or a ScenarioError naming the first bad field (and
-    what it allows), before anything is simulated."""
+    """
+    Return the :class:`Scenario` of a mapping, before anything is simulated.
+
+    A bad mapping is a ScenarioError naming the first bad field (and what it allows).
+    """
     _check_keys(scenario, SCENARIO_KEYS, 'scenario')
     for key in ('plant', 'trajectory', 'initial_state', 'control_period', 'duration'):
         if key not in scenario:

@@ -1,5 +1,7 @@
-"""State publisher node: the arm's TF where no robot_state_publisher exists (the wheel
-environment).
+"""
+State publisher node: the arm's TF where no robot_state_publisher exists.
+
+No robot_state_publisher exists in the wheel environment.
 
 What robot_state_publisher does for this arm, in Python (:mod:`fmtej_controller.urdf_tf`): the
 URDF (``robot_description``, default the rig's installed URDF) gives the joints; the fixed ones
@@ -9,16 +11,15 @@ gives the moving joints' transforms on ``/tf``, stamped with the message's stamp
 install use robot_state_publisher itself (the rig launch does).
 """
 
+from fmtej_controller.node_runner import run_node
+from fmtej_controller.rig import urdf_path
+from fmtej_controller.urdf_tf import moving_transforms, static_transforms, urdf_joints
+from geometry_msgs.msg import TransformStamped
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
-from geometry_msgs.msg import TransformStamped
 from tf2_msgs.msg import TFMessage
-
-from fmtej_controller.node_runner import run_node
-from fmtej_controller.rig import urdf_path
-from fmtej_controller.urdf_tf import moving_transforms, static_transforms, urdf_joints
 
 STATIC_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)

@@ -1,8 +1,9 @@
-"""The simulated closed loop: plant (sim time), controller and recorder.
+r"""
+The simulated closed loop: plant (sim time), controller and recorder.
 
 On a ROS 2 Jazzy install (the rig's PC, the Docker image)::
 
-    ros2 launch fmtej_sim fmtej_sim.launch.py preset:=table5 controller:=fmtej \\
+    ros2 launch fmtej_sim fmtej_sim.launch.py preset:=table5 controller:=fmtej \
         trajectory:=case2 bag_path:=/tmp/case2_bag
 
 Arguments: ``preset`` (rig or table5; table5 also loads config/table5.yaml, the controller's
