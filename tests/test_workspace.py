@@ -40,7 +40,7 @@ CODE_PACKAGES = [pkg for pkg in PACKAGES if (SRC / pkg / pkg / '__init__.py').is
 """Packages with a Python package (and nodes); fmtej_bringup holds launch files only."""
 LINT_TESTS = ('test_copyright.py', 'test_flake8.py', 'test_pep257.py')
 """The lint tests `ros2 pkg create --build-type ament_python` puts in a package's test/."""
-LINT_CLEAN = ('fmtej_controller', 'fmtej_vision')
+LINT_CLEAN = tuple(PYTHON_PACKAGES)
 """Packages whose `colcon test` (the lint tests) passes, held so by a test below. Add a package
 here once ament_flake8 and ament_pep257 find nothing in it (issue #15 item 7)."""
 

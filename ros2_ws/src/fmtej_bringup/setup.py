@@ -1,5 +1,5 @@
-import os
 from glob import glob
+import os
 
 from setuptools import setup
 
@@ -17,6 +17,7 @@ setup(
         (os.path.join('share', package_name, 'foxglove'), glob('foxglove/*.json')),
     ],
     install_requires=['setuptools'],
+    tests_require=['pytest'],
     zip_safe=True,
     maintainer='fmtej maintainers',
     # A placeholder (RFC 2606 .invalid): the lab that runs the rig puts its contact here.

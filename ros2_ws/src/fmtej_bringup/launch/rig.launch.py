@@ -1,8 +1,9 @@
-"""The rig: camera, Faulhaber drive, vision, controller and (optionally) the recorder.
+r"""
+The rig: camera, Faulhaber drive, vision, controller and (optionally) the recorder.
 
 On the rig's ROS 2 Jazzy install (or docker/compose.rig.yaml)::
 
-    ros2 launch fmtej_bringup rig.launch.py serial_port:=/dev/ttyUSB0 \\
+    ros2 launch fmtej_bringup rig.launch.py serial_port:=/dev/ttyUSB0 \
         calibration:=/path/calibration.yaml bag_path:=/data/run1
 
 The camera is fmtej_vision's ``camera_node`` on ``camera_source`` (a V4L2 device or a video
