@@ -22,7 +22,8 @@ SRC = REPO / 'ros2_ws' / 'src'
 PACKAGES = sorted(p.parent.name for p in SRC.glob('*/package.xml'))
 
 # Python modules -> their rosdep keys (ros/rosdistro rosdep/python.yaml).
-ROSDEP_KEYS = {'numpy': 'python3-numpy', 'yaml': 'python3-yaml', 'cv2': 'python3-opencv',
+ROSDEP_KEYS = {'numpy': 'python3-numpy', 'yaml': 'python3-yaml', 'tqdm': 'python3-tqdm',
+               'cv2': 'python3-opencv',
                'serial': 'python3-serial', 'matplotlib': 'python3-matplotlib',
                'scipy': 'python3-scipy', 'networkx': 'python3-networkx',
                'rosbags': 'python3-rosbags-pip', 'pytest': 'python3-pytest'}

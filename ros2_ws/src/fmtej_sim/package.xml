@@ -15,6 +15,8 @@
   <!-- /tf, /tf_static (recorder_node, state_publisher_node). In the wheel environment
        ros2_ws/wheel_env/tf2_msgs builds it (no wheel exists). -->
   <exec_depend>tf2_msgs</exec_depend>
+  <!-- progress bars of the long runs (fmtej_sim.progress) -->
+  <exec_depend>python3-tqdm</exec_depend>
   <!-- rig_emulator/inject_stall -->
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>fmtej_interfaces</exec_depend>

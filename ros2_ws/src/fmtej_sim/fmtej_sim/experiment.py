@@ -31,6 +31,7 @@ from fmtej_controller.trajectories import TaskTrajectory
 from fmtej_sim.loop import SensorLoop
 from fmtej_sim.plant import Plant, PlantDiverged, PlantParams
 from fmtej_sim.presets import loop_names
+from fmtej_sim.progress import bar as progress_bar, enable as enable_progress
 from fmtej_sim.scenario import (apply_override, builtin_names, load_scenario, parse, Scenario,
                                 ScenarioError)
 import numpy as np
@@ -42,7 +43,8 @@ def _suffixes(names, count):
 
 def run_closed_loop(params: PlantParams, controller: Any, trajectory: TaskTrajectory,
                     q0: Sequence[float], qd0: Sequence[float], dt: float, duration: float,
-                    seed: int = 0) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+                    seed: int = 0, progress: Callable[[float], Any] | None = None
+                    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """
     Simulate one closed loop and return its time series as numpy columns.
 
@@ -63,6 +65,8 @@ def run_closed_loop(params: PlantParams, controller: Any, trajectory: TaskTrajec
     :param q0: initial joint angles (rad); ``qd0`` rates (rad/s).
     :param dt: control period (s), the tick; ``duration`` simulated time (s).
     :param seed: seed of the measurement noise (and, separately, of the loop's jitter).
+    :param progress: called with the simulated seconds run since its last call (every 1000
+        ticks), as :func:`fmtej_sim.progress.bar` gives it; None: silent.
     :returns: (columns, info): columns maps names to arrays of N = round(duration / dt)
         samples taken at each tick (the command standing after the tick, the torque the
         actuator delivered at the end of the period, the true state, the controller's
@@ -110,6 +114,10 @@ def run_closed_loop(params: PlantParams, controller: Any, trajectory: TaskTrajec
             log_ref.append(sample(t)[0])
             log_stepped.append(stepped)
             log_applied.append(advance(dt))
+            if progress is not None and k % 1000 == 999:
+                progress(1000 * dt)
+        if progress is not None:
+            progress((steps % 1000) * dt)
         wall = time.perf_counter() - wall
     finally:
         if gc_was_enabled:
@@ -208,9 +216,10 @@ def simulate(scenario: Scenario,
     """
     params, controller = scenario.plant, scenario.controller(name)
     try:
-        cols, info = run_closed_loop(params, controller, scenario.trajectory, scenario.q0,
-                                     scenario.qd0, scenario.control_period, scenario.duration,
-                                     seed=scenario.seed)
+        with progress_bar(scenario.duration, name) as tick:
+            cols, info = run_closed_loop(params, controller, scenario.trajectory, scenario.q0,
+                                         scenario.qd0, scenario.control_period,
+                                         scenario.duration, seed=scenario.seed, progress=tick)
     except PlantDiverged as exc:
         raise PlantDiverged(f'{name}: {exc}') from None
     metrics = run_metrics(cols, params.arm, scenario.trajectory, scenario.metrics,
@@ -359,6 +368,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    enable_progress()
     try:
         scenario = load_scenario(args.scenario)
         if args.plant:

@@ -20,6 +20,7 @@ import json
 import math
 import os
 from pathlib import Path
+import re
 import signal
 import subprocess
 import sys
@@ -30,6 +31,7 @@ from typing import Any, IO
 
 from fmtej_controller.arm import PlanarArm
 from fmtej_sim.presets import loop_names
+from fmtej_sim.progress import bar as progress_bar, enable as enable_progress
 from fmtej_sim.scenario import (apply_override, load_scenario, load_yaml, parse, Scenario,
                                 ScenarioError)
 import yaml
@@ -266,6 +268,35 @@ def stop_process(proc: subprocess.Popen[str], sig: int = signal.SIGINT,
 DRAIN_S = 0.3
 
 
+SIM_TIME_LINE = re.compile(r'sim time ([0-9.]+) s of')
+
+
+def _wait_for_plant(procs: Mapping[str, subprocess.Popen[str]], out: Path, wall: float,
+                    limit: float, duration: float, tick: Callable[[float], Any] | None,
+                    plant_log: IO[str]) -> None:
+    """
+    Wait for the plant to end its run; raise RuntimeError when another node dies first.
+
+    Also when the run takes longer than ``limit`` s. ``tick`` (a progress bar's) advances by
+    the simulated seconds the plant's log reports.
+    """
+    shown = 0.0
+    while procs['plant'].poll() is None:
+        for name in set(procs) - {'plant'}:
+            if procs[name].poll() is not None:
+                raise RuntimeError(f'{name} node exited ({procs[name].returncode}); '
+                                   f'see {out / (name + ".log")}')
+        if time.monotonic() - wall > limit:
+            raise RuntimeError(f'the plant did not reach {duration:g} s of sim time in '
+                               f'{limit:g} s; see {out / "plant.log"}')
+        if tick is not None:
+            found = SIM_TIME_LINE.findall(plant_log.read())
+            if found and float(found[-1]) > shown:
+                tick(float(found[-1]) - shown)
+                shown = float(found[-1])
+        time.sleep(0.1)
+
+
 def run_graph(scenario: Scenario, controller: str, out: str | Path,
               control_rate_hz: float | None = None, time_scale: float | None = None,
               log: Callable[[str], object] = print, camera: Mapping[str, Any] | None = None,
@@ -341,15 +372,9 @@ def run_graph(scenario: Scenario, controller: str, out: str | Path,
                     env)
             procs['plant'] = start_node('fmtej_sim', 'plant_node', args, logs['plant'], env)
             limit = 60.0 + 5.0 * duration / min(time_scale, 1.0)
-            while procs['plant'].poll() is None:
-                for name in set(procs) - {'plant'}:
-                    if procs[name].poll() is not None:
-                        raise RuntimeError(f'{name} node exited ({procs[name].returncode}); '
-                                           f'see {out / (name + ".log")}')
-                if time.monotonic() - wall > limit:
-                    raise RuntimeError(f'the plant did not reach {duration:g} s of sim time in '
-                                       f'{limit:g} s; see {out / "plant.log"}')
-                time.sleep(0.1)
+            with progress_bar(duration, f'graph {controller}') as tick, \
+                    open(out / 'plant.log') as plant_log:
+                _wait_for_plant(procs, out, wall, limit, duration, tick, plant_log)
             if procs['plant'].returncode != 0:
                 raise RuntimeError(f'plant node exited ({procs["plant"].returncode}); see '
                                    f'{out / "plant.log"}')
@@ -405,6 +430,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help='ROS_DOMAIN_ID for the nodes (default: a free one claimed for '
                         'this run, so two graphs on one machine cannot cross)')
     args = parser.parse_args(argv)
+    enable_progress()
     if args.out is None:
         args.out = str(Path('results') / 'graph' / '-'.join(
             (Path(args.scenario).stem, args.controller, time.strftime('%Y%m%d-%H%M%S'))))

@@ -37,6 +37,7 @@ from typing import Any
 
 from fmtej_sim.experiment import simulate
 from fmtej_sim.presets import LOOP_PRESETS
+from fmtej_sim.progress import enable as enable_progress
 from fmtej_sim.scenario import apply_override, load_scenario, parse, Scenario
 import numpy as np
 
@@ -288,6 +289,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.seeds < 1 or args.jobs < 1:
         print('fmtej-study-loop: --seeds and --jobs must be >= 1', file=sys.stderr)
         return 2
+    # One process: a bar per run. With --jobs the workers' bars would draw over each other.
+    enable_progress(args.jobs == 1)
     log = lambda text: print(text, flush=True)   # noqa: E731
     out = Path(args.out)
     figures = out / 'figures'

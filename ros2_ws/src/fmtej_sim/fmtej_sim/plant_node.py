@@ -158,6 +158,7 @@ class PlantNode(Node):
         self._waiting_for = int(gp('wait_for_subscribers').value)
         self._truth_readers = int(gp('wait_for_truth_subscribers').value)
         self._stop_after = float(gp('stop_after_s').value)
+        self._steps_per_s = max(1, int(round(1.0 / self._dt)))
         self._publish_elbow = bool(gp('publish_elbow').value)
         self._camera = None
         if gp('camera').value:
@@ -304,6 +305,9 @@ class PlantNode(Node):
         """One plant step and its publications; False once the run has stopped."""
         applied = self._loop.advance(self._dt)
         self._steps += 1
+        if self._stop_after and self._steps % self._steps_per_s == 0:
+            # fmtej-graph reads this line from the log for its progress bar.
+            self.get_logger().info(f'sim time {self._plant.t:.1f} s of {self._stop_after:g} s')
         if self._stop_after and self._plant.t >= self._stop_after - 0.5 * self._dt:
             # The final state and the torque of the last step; no samples, no tick: the run
             # ends here, as the offline one does.

@@ -28,6 +28,7 @@ from types import ModuleType
 from typing import Any
 
 from fmtej_sim.experiment import simulate
+from fmtej_sim.progress import enable as enable_progress
 from fmtej_sim.scenario import apply_override, load_scenario, parse, Scenario
 import numpy as np
 
@@ -344,6 +345,7 @@ def classify(cols: Mapping[str, np.ndarray], metrics: Mapping[str, Any],
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    enable_progress()
     parser = argparse.ArgumentParser(prog='fmtej-reproduce',
                                      description=__doc__.strip().split('\n')[0])
     parser.add_argument('--out', default='docs', help='folder of reproduction.md and figures/')
