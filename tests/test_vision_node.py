@@ -172,7 +172,11 @@ def test_threshold_parameters_are_validated_live(graph):
 
 
 def test_camera_info_supplies_the_lens_model_for_undistortion():
+    """And with K known, the camera's frame goes out on /tf_static where the camera is."""
+    from rclpy.qos import DurabilityPolicy
     from sensor_msgs.msg import CameraInfo
+    from tf2_msgs.msg import TFMessage
+
     from fmtej_sim.bench_vision import simulated_setup
 
     camera, pipeline = simulated_setup('rig_distorted', 5)
@@ -190,6 +194,10 @@ def test_camera_info_supplies_the_lens_model_for_undistortion():
                              qos_profile_sensor_data)
     images = peer.create_publisher(Image, 'camera/image_raw', qos_profile_sensor_data)
     infos = peer.create_publisher(CameraInfo, 'camera/camera_info', qos_profile_sensor_data)
+    frames = []
+    peer.create_subscription(TFMessage, '/tf_static', frames.append, QoSProfile(
+        depth=1, reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL))
     g = dict(executor=executor, images=images)
     try:
         assert spin_until(g, lambda: node.count_publishers('camera/camera_info') == 1 and
@@ -203,6 +211,12 @@ def test_camera_info_supplies_the_lens_model_for_undistortion():
             assert spin_until(g, lambda: len(joints) == k + 1)
             assert joints[-1].position[1] == pytest.approx(q[1], abs=math.radians(0.05))
             assert joints[-1].position[0] == pytest.approx(q[0], abs=math.radians(0.05))
+        assert spin_until(g, lambda: bool(frames))
+        t = frames[-1].transforms[0]
+        assert (t.header.frame_id, t.child_frame_id) == ('fmtej_base', 'camera')
+        p = camera.params
+        v = t.transform.translation
+        np.testing.assert_allclose([v.x, v.y, v.z], [p.x_m, p.y_m, p.height_m], atol=2e-3)
     finally:
         executor.shutdown()
         node.destroy_node()

@@ -11,6 +11,8 @@
   <maintainer email="replace-with-your-lab@fmtej.invalid">fmtej maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- the camera's frame on /tf_static -->
+  <exec_depend>tf2_msgs</exec_depend>
   <exec_depend>fmtej_controller</exec_depend>
   <!-- Nothing of fmtej_sim: the benchmark and the calibration of a rendered frame live
        there (fmtej-bench-vision, fmtej-calibrate-sim), so the rig's vision needs no

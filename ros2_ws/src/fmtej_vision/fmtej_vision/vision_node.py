@@ -14,7 +14,11 @@ publishes, stamped with the image's stamp:
 - ``vision/link_poses`` (geometry_msgs/PoseArray, frame ``frame_id``): link 1 at the base and
   link 2 at the elbow, each turned by its absolute angle about z;
 - ``vision/debug_image`` (sensor_msgs/Image bgr8) with the detections drawn, when
-  ``publish_debug_image`` is true (also for refused frames, with the reason).
+  ``publish_debug_image`` is true (also for refused frames, with the reason);
+- ``/tf_static`` (transient local), once the calibration has a camera matrix (a parameter, or
+  camera_info with ``use_camera_info``) and a frame has come: ``frame_id`` -> the images'
+  frame (``camera``), the camera's pose from the homography
+  (:func:`fmtej_vision.calibration.camera_pose`), again whenever the calibration changes.
 
 Refused frames (bad encoding, size, step or data; a marker missing or doubled; inconsistent
 geometry) publish nothing on ``vision/joint_states``; ``/diagnostics`` reports the frame counts,
@@ -28,18 +32,21 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from fmtej_controller.node_runner import run_node
 from fmtej_vision.angles import ArmGeometry, RateEstimator
-from fmtej_vision.calibration import calibration_from_parameters
+from fmtej_vision.calibration import (calibration_from_parameters, camera_pose,
+                                      quaternion_from_matrix)
 from fmtej_vision.detection import DetectorConfig, MarkerSpec
 from fmtej_vision.errors import FrameRejected, VisionError
 from fmtej_vision.image import array_to_fields, image_to_array
 from fmtej_vision.pipeline import annotate, VisionPipeline
-from geometry_msgs.msg import Pose, PoseArray
+from geometry_msgs.msg import Pose, PoseArray, TransformStamped
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.node import Node
-from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
+from rclpy.qos import (DurabilityPolicy, qos_profile_sensor_data, QoSProfile,
+                       ReliabilityPolicy)
 from rclpy.time import Time
 from sensor_msgs.msg import CameraInfo, Image, JointState
+from tf2_msgs.msg import TFMessage
 
 # The rig's simulated camera (fmtej_sim.camera preset 'rig'): 1.5 m over the base, fx = 430 px.
 RIG_HOMOGRAPHY = [1.5 / 430.0, 0.0, -319.5 * 1.5 / 430.0,
@@ -154,6 +161,10 @@ class VisionNode(Node):
                                                 qos_profile_sensor_data)
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', reliable)
+        self._tf_static = self.create_publisher(TFMessage, '/tf_static', QoSProfile(
+            depth=1, reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        self._camera_tf = None          # (calibration, image frame) of the last one sent
         # Best effort matches every camera driver; but a best-effort 640x480 frame (900 kB)
         # is lost whenever one of its DDS fragments is (measured in the simulated graph: 82
         # of 360 frames arrived), so the graph, whose camera publishes reliably, asks for
@@ -231,6 +242,30 @@ class VisionNode(Node):
 
     # --- frames ----------------------------------------------------------------------------
 
+    def _publish_camera_tf(self, image):
+        """Send the camera's frame once per calibration (and image frame)."""
+        calibration = self._pipeline.calibration
+        key = (id(calibration), image.header.frame_id)
+        if key == self._camera_tf or calibration.camera_matrix is None \
+                or not image.header.frame_id:
+            return
+        self._camera_tf = key
+        try:
+            rotation, centre = camera_pose(calibration)
+        except VisionError as exc:
+            self.get_logger().warn(f'no camera frame on /tf_static: {exc}')
+            return
+        t = TransformStamped()
+        t.header.stamp = image.header.stamp
+        t.header.frame_id = self.get_parameter('frame_id').value
+        t.child_frame_id = image.header.frame_id
+        v, q = t.transform.translation, t.transform.rotation
+        v.x, v.y, v.z = (float(c) for c in centre)
+        q.x, q.y, q.z, q.w = quaternion_from_matrix(rotation)
+        self._tf_static.publish(TFMessage(transforms=[t]))
+        self.get_logger().info(f'camera frame {t.child_frame_id!r} at ({v.x:.3f}, {v.y:.3f}, '
+                               f'{v.z:.3f}) m in {t.header.frame_id!r}')
+
     def _reject(self, reason, message):
         self._rejected[reason] = self._rejected.get(reason, 0) + 1
         self._last_reason = message
@@ -254,6 +289,7 @@ class VisionNode(Node):
         except VisionError as exc:              # the image fields themselves
             self._reject('format', str(exc))
             return
+        self._publish_camera_tf(msg)
         now = self.get_clock().now().nanoseconds * 1e-9
         t = Time.from_msg(msg.header.stamp).nanoseconds * 1e-9
         # A camera that does not stamp its frames: differentiate over the arrival times.
