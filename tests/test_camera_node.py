@@ -176,3 +176,33 @@ def test_set_camera_info_stores_the_calibration_and_publishes_it(tmp_path):
         probe.destroy_node()
         rclpy.try_shutdown(context=context)
     assert infos and list(infos[-1].k) == list(good.k) and list(infos[-1].d) == list(good.d)
+
+
+def test_a_frame_is_grabbed_for_the_calibration_while_the_camera_runs(tmp_path):
+    """fmtej-grab-frame (the calibration's first step) takes a frame off camera/image_raw of
+    a running camera node, as it was drawn."""
+    import subprocess
+
+    from fmtej_sim.graph import executable
+    video = write_video(tmp_path / 'arm.avi')
+    context = Context()
+    rclpy.init(context=context)
+    node = CameraNode(context=context, parameter_overrides=[
+        Parameter('source', value=str(video)), Parameter('loop', value=True)])
+    try:
+        out = tmp_path / 'target.png'
+        run = subprocess.run([executable('fmtej_vision', 'fmtej-grab-frame'), str(out),
+                              '--timeout', '20'], capture_output=True, text=True, timeout=60)
+        assert run.returncode == 0, run.stdout + run.stderr
+        assert f'wrote {out}: {W}x{H} bgr8' in run.stdout
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    frame = cv2.imread(str(out))
+    u, v = red_centre(frame)
+    assert min(np.hypot(u - (square_at(k)[0] + 11.5), v - (square_at(k)[1] + 11.5))
+               for k in range(FRAMES)) < 1.0
+    missing = subprocess.run([executable('fmtej_vision', 'fmtej-grab-frame'),
+                              str(tmp_path / 'x.png'), '--timeout', '0.5'],
+                             capture_output=True, text=True, timeout=60)
+    assert missing.returncode == 1 and 'is the camera running' in missing.stderr

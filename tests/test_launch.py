@@ -134,3 +134,14 @@ def test_without_launch_a_launch_file_imports_and_says_what_to_use(path):
     with pytest.raises(RuntimeError) as refused:
         module.generate_launch_description()
     assert str(refused.value).startswith(NO_LAUNCH)
+
+
+def test_the_rig_launch_puts_the_arm_on_tf():
+    """robot_state_publisher, remapped to the merged joint states, with the URDF."""
+    path = SRC / 'fmtej_bringup' / 'launch' / 'rig.launch.py'
+    nodes = launch_nodes(path)
+    assert ('robot_state_publisher', 'robot_state_publisher') in nodes
+    assert ('fmtej_controller', 'joint_state_merger') in nodes
+    text = path.read_text()
+    assert "('joint_states', 'robot/joint_states')" in text
+    assert "'robot_description': description" in text and 'fmtej_arm.urdf' in text

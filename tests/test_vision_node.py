@@ -169,6 +169,12 @@ def test_threshold_parameters_are_validated_live(graph):
     result = node.set_parameters([Parameter('length_tolerance_m', value=0.02)])[0]
     assert result.successful
     assert node._pipeline.geometry.length_tolerance_m == 0.02
+    # The marker hues too (tuned on vision/debug_image under the lab's light), checked the same.
+    result = node.set_parameters([Parameter('marker_hues', value=[118.0, 62.0, 2.0])])[0]
+    assert result.successful
+    assert [m.hue for m in node._pipeline.detector.config.markers] == [118.0, 62.0, 2.0]
+    result = node.set_parameters([Parameter('marker_hues', value=[118.0, 110.0, 2.0])])[0]
+    assert not result.successful and 'closer than two hue_tolerance' in result.reason
 
 
 def test_camera_info_supplies_the_lens_model_for_undistortion():

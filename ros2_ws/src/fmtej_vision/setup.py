@@ -28,6 +28,7 @@ setup(
             'vision_node = fmtej_vision.vision_node:main',
             'fmtej-calibrate = fmtej_vision.calibrate:main',
             'camera_node = fmtej_vision.camera_node:main',
+            'fmtej-grab-frame = fmtej_vision.grab_frame:main',
         ],
     },
 )

@@ -105,7 +105,8 @@ class VisionNode(Node):
         dp('use_camera_info', False, ParameterDescriptor(
             description='take K and D from camera/camera_info instead of the parameters', **ro))
         dp('marker_hues', [120.0, 60.0, 0.0], ParameterDescriptor(
-            description='hues (OpenCV 0..179) of the base, elbow and tip markers', **ro))
+            description='hues (OpenCV 0..179) of the base, elbow and tip markers; live, with '
+                        'the thresholds: tune them on vision/debug_image'))
         dp('coarse_step', 3, ParameterDescriptor(
             description='pixel stride of the coarse detection pass', **ro,
             integer_range=[IntegerRange(from_value=1, to_value=4, step=1)]))
@@ -217,7 +218,8 @@ class VisionNode(Node):
         return SetParametersResult(successful=True)
 
     def _apply(self, params):
-        names = {name for name, *_ in DETECTOR + GEOMETRY} | {'min_area_fraction'}
+        names = ({name for name, *_ in DETECTOR + GEOMETRY}
+                 | {'min_area_fraction', 'marker_hues'})
         if any(p.name in names for p in params):
             self._pipeline = self._build_pipeline({})
 
