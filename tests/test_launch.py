@@ -145,3 +145,25 @@ def test_the_rig_launch_puts_the_arm_on_tf():
     text = path.read_text()
     assert "('joint_states', 'robot/joint_states')" in text
     assert "'robot_description': description" in text and 'fmtej_arm.urdf' in text
+
+
+def test_the_viewer_layouts_plot_fields_the_controller_publishes():
+    """The Foxglove and PlotJuggler layouts and the RViz config name fields and frames that
+    exist: ControllerState's fields, the URDF's links (a renamed field would leave an empty
+    plot without a word)."""
+    import json
+    import xml.etree.ElementTree as ET
+
+    from fmtej_controller.rig import urdf_path
+    from fmtej_interfaces.msg import ControllerState
+    fields = set(ControllerState.get_fields_and_field_types())
+    share = INSTALL / 'fmtej_bringup' / 'share' / 'fmtej_bringup'
+    layout = json.loads((share / 'foxglove' / 'fmtej_layout.json').read_text())
+    paths = [p['value'] for c in layout['configById'].values() for p in c.get('paths', [])]
+    assert paths and all(p.split('.', 1)[1] in fields for p in paths), paths
+    root = ET.parse(share / 'plotjuggler' / 'fmtej_layout.xml').getroot()
+    curves = [c.get('name') for c in root.iter('curve')]
+    assert curves and all(c.rsplit('/', 1)[1] in fields for c in curves), curves
+    links = {k.get('name') for k in ET.parse(urdf_path()).getroot().findall('link')}
+    rviz = (share / 'rviz' / 'fmtej.rviz').read_text()
+    assert 'Fixed Frame: base_link' in rviz and 'base_link' in links

@@ -15,6 +15,7 @@ setup(
         (os.path.join('share', package_name, 'launch'), glob('launch/*.launch.py')),
         (os.path.join('share', package_name, 'rviz'), glob('rviz/*.rviz')),
         (os.path.join('share', package_name, 'foxglove'), glob('foxglove/*.json')),
+        (os.path.join('share', package_name, 'plotjuggler'), glob('plotjuggler/*.xml')),
     ],
     install_requires=['setuptools'],
     tests_require=['pytest'],
