@@ -47,6 +47,14 @@ def red_centre(frame):
     return us.mean(), vs.mean()
 
 
+def _close(executor, node, probe, context):
+    executor.shutdown()
+    if node is not None:
+        node.destroy_node()
+    probe.destroy_node()
+    rclpy.try_shutdown(context=context)
+
+
 def test_camera_info_yaml_round_trip_and_refusals(tmp_path):
     arm = PlanarArm(lengths=(0.4, 0.4), com=(0.2, 0.2), masses=(0.25, 0.15),
                     inertias=(0.003, 0.002))
@@ -97,11 +105,7 @@ def test_video_file_frames_arrive_in_order_with_their_camera_info(tmp_path):
         for _ in range(20):
             executor.spin_once(timeout_sec=0.05)
     finally:
-        executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        probe.destroy_node()
-        rclpy.try_shutdown(context=context)
+        _close(executor, node, probe, context)
     # Discovery may take the first frames; the rest come, in order, where they were drawn.
     assert len(images) >= FRAMES // 2, len(images)
     centres = [red_centre(image_to_array(m.encoding, m.height, m.width, m.step, m.data))
@@ -170,11 +174,7 @@ def test_set_camera_info_stores_the_calibration_and_publishes_it(tmp_path):
         while not infos and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
     finally:
-        executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        probe.destroy_node()
-        rclpy.try_shutdown(context=context)
+        _close(executor, node, probe, context)
     assert infos and list(infos[-1].k) == list(good.k) and list(infos[-1].d) == list(good.d)
 
 

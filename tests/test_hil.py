@@ -194,6 +194,11 @@ def _start_hil(link, probe, procs):
     # stall in the loop's first second holds the start's 0.5 N m (HIL_STALL_S below).
     probe.spin_until(lambda: 'fmtej_controller' in probe.status, 30.0, procs,
                      'the controller\'s first diagnostics')
+    return _activate_drive(probe, procs)
+
+
+def _activate_drive(probe, procs):
+    """Configure and activate the drive node over its lifecycle services; (change, get)."""
     change = probe.node.create_client(ChangeState, '/fmtej_drive/change_state')
     get = probe.node.create_client(GetState, '/fmtej_drive/get_state')
     for transition, goal in ((Transition.TRANSITION_CONFIGURE, 'inactive'),
@@ -386,6 +391,18 @@ def _emulated_drive(probe):
     return status.message.endswith(' enabled'), int(_values(status)['u_value'])
 
 
+def _end_drive(probe, procs, sig):
+    """Send the drive node ``sig``, wait for it to go and for two more emulator reports;
+    the emulated MCDC's (enabled, U value) then."""
+    drive = procs.pop('drive')
+    drive.send_signal(sig)
+    drive.wait(timeout=20.0)
+    count = len(probe.status['fmtej_rig_emulator'])
+    probe.spin_until(lambda: len(probe.status['fmtej_rig_emulator']) > count + 1, 10.0,
+                     procs, 'the emulator\'s next diagnostics')
+    return _emulated_drive(probe)
+
+
 def test_what_happens_when_a_process_dies(tmp_path):
     """docs/rig.md's answer, process by process, on the HIL graph. The controller killed
     (SIGKILL): command_timeout_s (0.1 s) after its last command the drive sends zero output and
@@ -419,22 +436,12 @@ def test_what_happens_when_a_process_dies(tmp_path):
         assert _emulated_drive(probe)[0]
         # A drive node that is told to stop disables the MCDC; SIGTERM reaches rclpy's
         # handler, and destroy_node disables.
-        drive = procs.pop('drive')
-        drive.send_signal(signal.SIGTERM)
-        drive.wait(timeout=20.0)
-        count = len(probe.status['fmtej_rig_emulator'])
-        probe.spin_until(lambda: len(probe.status['fmtej_rig_emulator']) > count + 1, 10.0,
-                         procs, 'the emulator\'s next diagnostics')
-        assert not _emulated_drive(probe)[0]
+        assert not _end_drive(probe, procs, signal.SIGTERM)[0]
         # A killed drive node leaves the MCDC as it was: enabled at its last output.
         procs['drive'] = start_node('fmtej_controller', 'drive_node', [
             '-p', f'port:={tmp_path / "mcdc"}', '-p', 'send_on_command:=true',
             '-p', 'command_timeout_s:=10.0'])
-        change = probe.node.create_client(ChangeState, '/fmtej_drive/change_state')
-        get = probe.node.create_client(GetState, '/fmtej_drive/get_state')
-        for transition, goal in ((Transition.TRANSITION_CONFIGURE, 'inactive'),
-                                 (Transition.TRANSITION_ACTIVATE, 'active')):
-            probe.transition(change, get, transition, goal, procs)
+        _activate_drive(probe, procs)
         push = probe.node.create_publisher(Float64MultiArray, 'effort_controller/commands',
                                            QoSProfile(depth=10,
                                                       reliability=ReliabilityPolicy.RELIABLE))
@@ -443,14 +450,9 @@ def test_what_happens_when_a_process_dies(tmp_path):
         push.publish(Float64MultiArray(data=[0.05]))
         probe.spin_until(lambda: _emulated_drive(probe)[1] != 0, 10.0, procs,
                          'the 0.05 N m command at the MCDC')
-        drive = procs.pop('drive')
-        drive.send_signal(signal.SIGKILL)
-        drive.wait(timeout=10.0)
-        count = len(probe.status['fmtej_rig_emulator'])
-        probe.spin_until(lambda: len(probe.status['fmtej_rig_emulator']) > count + 1, 10.0,
-                         procs, 'the emulator\'s next diagnostics')
-        assert _emulated_drive(probe)[0], 'the MCDC was disabled: update docs/rig.md'
-        assert _emulated_drive(probe)[1] != 0
+        enabled, u = _end_drive(probe, procs, signal.SIGKILL)
+        assert enabled, 'the MCDC was disabled: update docs/rig.md'
+        assert u != 0
     finally:
         probe.close()
         for proc in procs.values():
@@ -459,10 +461,10 @@ def test_what_happens_when_a_process_dies(tmp_path):
 
 def test_a_stall_of_the_line_does_not_let_the_arm_run_away(tmp_path):
     """Issue #15: a stall of the serial line (0.3 s: one reply timeout and a half) injected in
-    the start's saturation (the worst moment: 0.5 N m on the motor). The MCDC holds its last output while no byte gets through
-    (nothing can reach it); the drive notices the late answer (its retry), commands zero at once
-    and counts the stall, and the loop recovers: the arm swings, but not away, and
-    settles (within 2 mm in the last 2 s of 16 s)."""
+    the start's saturation (the worst moment: 0.5 N m on the motor). The MCDC holds its last
+    output while no byte gets through (nothing can reach it); the drive notices the late
+    answer (its retry), commands zero at once and counts the stall, and the loop recovers: the
+    arm swings, but not away, and settles (within 2 mm in the last 2 s of 16 s)."""
     from std_srvs.srv import Trigger
     procs = {}
     probe = Probe()
