@@ -35,6 +35,7 @@ setup(
             'recorder_node = fmtej_sim.recorder_node:main',
             'state_publisher_node = fmtej_sim.state_publisher_node:main',
             'fmtej-analyze = fmtej_sim.analyze:main',
+            'fmtej-sweep = fmtej_sim.sweep:main',
             'fmtej-bag-recover = fmtej_sim.bag_recover:main',
             'fmtej-bench-graph = fmtej_sim.bench_graph:main',
             'fmtej-bench-drive = fmtej_sim.bench_drive:main',

@@ -1,0 +1,293 @@
+"""
+``fmtej-sweep``: closed loops over a grid or a sample of scenario fields (issue #16, item 3).
+
+Each ``--vary FIELD=VALUES`` names a scenario field as ``--set`` does (``plant.coulomb``,
+``plant.elbow_latency_s``, ``seed``, ``controller.e_max``, ...) and its values: a YAML list
+(``[0.02,0.05,0.1]``) or ``lo:hi:n`` (n points from lo to hi). Without ``--samples`` the runs
+are the grid of every combination; with ``--samples N --seed S`` they are N points of a Latin
+hypercube, reproducible from S: over lo..hi of a ``lo:hi:n`` field, over the choices of a
+list. Every run is one offline closed loop (:func:`fmtej_sim.experiment.simulate`, the scalar
+reference path) of each ``--controllers`` name, run on ``--jobs`` local processes.
+
+Writes ``OUT/runs.csv`` (one row per run: the run number, the controller, each varied value,
+then every metric of metrics.json), ``OUT/summary.md`` (the robustness score of each
+controller: the fraction of its runs inside the spec, in the style of the double_pendulum
+benchmark's robustness score) and plots: a heat map of the steady-state error over two varied
+fields, or a robustness curve over one. The spec (``--spec-error-mm``, ``--spec-torque-std``)
+and the rule: steady-state error and torque std after the transient within their bounds, and
+the task never lost at a singular effective Jacobian (``min_abs_ja_eff_m`` > 0).
+
+Not (yet) here, of issue #16: the batched simulator, the Dask scheduler, Parquet output and
+the tuner; each run costs one scalar closed loop.
+"""
+
+import argparse
+from collections.abc import Callable, Mapping, Sequence
+import copy
+import csv
+import itertools
+import json
+import math
+import os
+from pathlib import Path
+import sys
+import time
+from typing import Any
+
+from fmtej_sim.loop_study import run_all
+from fmtej_sim.scenario import (apply_override, load_scenario, load_yaml, parse,
+                                ScenarioError)
+import numpy as np
+
+Point = dict[str, Any]
+
+
+class SweepError(ValueError):
+    """A --vary or spec that cannot be swept; the message names the field."""
+
+
+def parse_vary(text: str) -> tuple[str, list[Any], tuple[float, float] | None]:
+    """
+    Return (field, grid values, (lo, hi) range or None) of one ``--vary FIELD=VALUES``.
+
+    The range is what a Latin hypercube samples: lo..hi of ``lo:hi:n``; a list has none (its
+    entries are choices, sampled by index).
+    """
+    field, sep, values = text.partition('=')
+    field = field.strip()
+    if not sep or not field or not values.strip():
+        raise SweepError(f'--vary needs FIELD=VALUES (a YAML list or lo:hi:n), got {text!r}')
+    if ':' in values and not values.strip().startswith('['):
+        parts = values.split(':')
+        try:
+            lo, hi, n = float(parts[0]), float(parts[1]), int(parts[2])
+        except (IndexError, ValueError):
+            raise SweepError(f'--vary {field}: {values!r} is not lo:hi:n (numbers, n an '
+                             'integer)') from None
+        if len(parts) != 3 or n < 1 or not (math.isfinite(lo) and math.isfinite(hi)):
+            raise SweepError(f'--vary {field}: {values!r} is not lo:hi:n with n >= 1')
+        grid = [float(v) for v in np.linspace(lo, hi, n)]
+        return field, grid, (lo, hi)
+    try:
+        grid = load_yaml(values, f'--vary {field}')
+    except ScenarioError as exc:
+        raise SweepError(str(exc)) from None
+    if not isinstance(grid, list) or not grid:
+        raise SweepError(f'--vary {field}: {values!r} is not a non-empty YAML list or lo:hi:n')
+    return field, grid, None
+
+
+def latin_hypercube(ranges: Sequence[tuple[float, float] | int], samples: int,
+                    seed: int) -> list[list[Any]]:
+    """
+    Return ``samples`` points of a Latin hypercube, one coordinate per range.
+
+    A (lo, hi) range gives floats, each of its ``samples`` strata hit once; an int k gives
+    indices 0..k-1 spread the same way (a list of choices).
+    """
+    rng = np.random.default_rng(seed)
+    columns = []
+    for r in ranges:
+        u = (rng.permutation(samples) + rng.uniform(0.0, 1.0, samples)) / samples
+        if isinstance(r, int):
+            columns.append([int(min(r - 1, math.floor(v * r))) for v in u])
+        else:
+            columns.append([float(r[0] + v * (r[1] - r[0])) for v in u])
+    return [list(row) for row in zip(*columns)]
+
+
+def sweep_points(varies: Sequence[tuple[str, list[Any], tuple[float, float] | None]],
+                 samples: int | None = None, seed: int = 0) -> list[Point]:
+    """Return the runs' {field: value}: the grid, or ``samples`` Latin-hypercube points."""
+    fields = [f for f, _, _ in varies]
+    if len(set(fields)) != len(fields):
+        raise SweepError(f'a field is varied twice: {fields}')
+    if samples is None:
+        return [dict(zip(fields, combo)) for combo in itertools.product(*[g for _, g, _ in
+                                                                          varies])]
+    if samples < 1:
+        raise SweepError(f'--samples must be >= 1, got {samples}')
+    ranges = [r if r is not None else len(g) for _, g, r in varies]
+    rows = latin_hypercube(ranges, samples, seed)
+    return [{f: (g[v] if r is None else v) for (f, g, r), v in zip(varies, row)}
+            for row in rows]
+
+
+def scenario_for(base: Mapping[str, Any], point: Point) -> Any:
+    """
+    Return the parsed scenario of ``base`` with the point's fields set.
+
+    A bad field raises the ScenarioError that names it.
+    """
+    scenario = copy.deepcopy(dict(base))
+    for field, value in point.items():
+        apply_override(scenario, f'{field}={json.dumps(value)}')
+    return parse(scenario)
+
+
+def check_fields(base: Mapping[str, Any], point: Point) -> None:
+    """Refuse a point whose fields the scenario does not take, naming the field."""
+    for field, value in point.items():
+        try:
+            scenario_for(base, {field: value})
+        except ScenarioError as exc:
+            raise SweepError(f'--vary {field}: {exc}') from None
+
+
+def within_spec(metrics: Mapping[str, Any], error_m: float, torque_std_nm: float) -> bool:
+    """Return whether a run is inside the spec: error, torque quality, the task kept."""
+    ss, std = metrics['steady_state_error_m'], metrics['torque_std_nm']
+    ja = metrics.get('min_abs_ja_eff_m')
+    return (math.isfinite(ss) and ss <= error_m and math.isfinite(std) and std <= torque_std_nm
+            and (ja is None or not math.isfinite(ja) or ja > 0.0))
+
+
+def write_runs(path: Path, rows: Sequence[Mapping[str, Any]], fields: Sequence[str]) -> None:
+    """Write runs.csv: run, controller, the varied fields, then the metrics (sorted)."""
+    metric_keys = sorted({k for r in rows for k in r['metrics']})
+    with open(path, 'w', newline='') as handle:
+        writer = csv.writer(handle)
+        writer.writerow(['run', 'controller', *fields, *metric_keys, 'within_spec'])
+        for r in rows:
+            writer.writerow([r['run'], r['controller'],
+                             *[json.dumps(r['point'][f]) if not isinstance(
+                                 r['point'][f], (int, float)) else r['point'][f]
+                               for f in fields],
+                             *[r['metrics'].get(k, '') for k in metric_keys],
+                             int(r['within_spec'])])
+
+
+def _plots(out: Path, rows: Sequence[Mapping[str, Any]], fields: Sequence[str],
+           controllers: Sequence[str]) -> list[str]:
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    numeric = [f for f in fields if all(isinstance(r['point'][f], (int, float))
+                                        for r in rows)]
+    made = []
+    for name in controllers:
+        mine = [r for r in rows if r['controller'] == name]
+        ss = np.array([r['metrics']['steady_state_error_m'] * 1e3 for r in mine])
+        if len(numeric) >= 2:
+            fx, fy = numeric[:2]
+            x = np.array([r['point'][fx] for r in mine], float)
+            y = np.array([r['point'][fy] for r in mine], float)
+            fig, ax = plt.subplots(figsize=(6, 4.5))
+            sc = ax.scatter(x, y, c=np.log10(np.maximum(ss, 1e-6)), cmap='viridis', s=80,
+                            marker='s')
+            fig.colorbar(sc, ax=ax, label='log10 steady-state error (mm)')
+            ax.set_xlabel(fx)
+            ax.set_ylabel(fy)
+        elif numeric:
+            fx = numeric[0]
+            x = np.array([r['point'][fx] for r in mine], float)
+            order = np.argsort(x)
+            fig, ax = plt.subplots(figsize=(6, 4))
+            ax.semilogy(x[order], np.maximum(ss[order], 1e-6), 'o-')
+            ax.set_xlabel(fx)
+            ax.set_ylabel('steady-state error (mm)')
+        else:
+            continue
+        ax.set_title(f'{name}: {len(mine)} runs')
+        fig.tight_layout()
+        name_png = f'{name}_steady_state_error.png'
+        fig.savefig(out / name_png, dpi=110)
+        plt.close(fig)
+        made.append(name_png)
+    return made
+
+
+def run_sweep(base: Mapping[str, Any], controllers: Sequence[str], points: Sequence[Point],
+              out: Path, jobs: int = 1, error_m: float = 1e-3, torque_std_nm: float = 0.05,
+              plots: bool = True, log: Callable[[str], object] = print) -> list[dict[str, Any]]:
+    """
+    Run every point with every controller; write runs.csv, summary.md and plots.
+
+    Return the rows (run, controller, point, metrics, within_spec).
+    """
+    if not points:
+        raise SweepError('nothing to sweep: give at least one --vary')
+    check_fields(base, points[0])
+    out.mkdir(parents=True, exist_ok=True)
+    tasks = [((k, name), name, scenario_for(base, point))
+             for k, point in enumerate(points) for name in controllers]
+    start = time.perf_counter()
+    log(f'fmtej-sweep: {len(points)} points x {len(controllers)} controllers = {len(tasks)} '
+        f'runs on {jobs} process(es)')
+    results = run_all(tasks, jobs, log)
+    wall = time.perf_counter() - start
+    rows = []
+    for k, point in enumerate(points):
+        for name in controllers:
+            metrics = results[(k, name)]
+            rows.append({'run': k, 'controller': name, 'point': point, 'metrics': metrics,
+                         'within_spec': within_spec(metrics, error_m, torque_std_nm)})
+    fields = list(points[0])
+    write_runs(out / 'runs.csv', rows, fields)
+    made = _plots(out, rows, fields, controllers) if plots else []
+    lines = [f'# fmtej-sweep: {base.get("name", "scenario")}', '',
+             f'{len(points)} points of {", ".join(fields)}; {len(tasks)} closed loops of '
+             f'{float(base["duration"]):g} s in {wall:.1f} s of wall time on {jobs} '
+             'process(es).', '',
+             f'Spec: steady-state error <= {error_m * 1e3:g} mm, torque std after the '
+             f'transient <= {torque_std_nm:g} N m, the task never lost at Ja~ = 0.', '',
+             '| controller | robustness score (runs within spec) | median steady-state error '
+             '(mm) | worst (mm) | median torque std (N m) |', '|---|---|---|---|---|']
+    for name in controllers:
+        mine = [r for r in rows if r['controller'] == name]
+        ss = np.array([r['metrics']['steady_state_error_m'] for r in mine]) * 1e3
+        std = np.array([r['metrics']['torque_std_nm'] for r in mine])
+        score = sum(r['within_spec'] for r in mine) / len(mine)
+        lines.append(f'| {name} | {score:.3f} ({sum(r["within_spec"] for r in mine)}/'
+                     f'{len(mine)}) | {np.median(ss):.3f} | {np.max(ss):.3f} | '
+                     f'{np.median(std):.4f} |')
+    lines += [''] + [f'![{m}]({m})' for m in made]
+    (out / 'summary.md').write_text('\n'.join(lines) + '\n')
+    log('\n'.join(lines[6:6 + 2 + len(controllers)]))
+    log(f'fmtej-sweep: runs.csv, summary.md and {len(made)} plots in {out}')
+    return rows
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command; return its exit status."""
+    parser = argparse.ArgumentParser(prog='fmtej-sweep',
+                                     description=__doc__.strip().split('\n')[0])
+    parser.add_argument('--scenario', default='case2')
+    parser.add_argument('--controllers', default='fmtej_rig',
+                        help='comma-separated controller names')
+    parser.add_argument('--vary', action='append', default=[], metavar='FIELD=VALUES',
+                        help='a scenario field and its values: a YAML list or lo:hi:n')
+    parser.add_argument('--set', action='append', default=[], dest='overrides',
+                        metavar='KEY=VALUE', help='a scenario field fixed for every run')
+    parser.add_argument('--samples', type=int, help='Latin-hypercube points instead of the '
+                        'grid')
+    parser.add_argument('--seed', type=int, default=0, help='of the Latin hypercube')
+    parser.add_argument('--duration', type=float, help='simulated time of each run (s)')
+    parser.add_argument('--jobs', type=int, default=os.cpu_count() or 1)
+    parser.add_argument('--spec-error-mm', type=float, default=1.0)
+    parser.add_argument('--spec-torque-std', type=float, default=0.05, help='N m')
+    parser.add_argument('--no-plots', action='store_true')
+    parser.add_argument('--out', default='results/sweep')
+    args = parser.parse_args(argv)
+    try:
+        if args.jobs < 1:
+            raise SweepError('--jobs must be >= 1')
+        base = load_scenario(args.scenario)
+        for assignment in args.overrides:
+            apply_override(base, assignment)
+        if args.duration is not None:
+            base['duration'] = args.duration
+        controllers = [c.strip() for c in args.controllers.split(',') if c.strip()]
+        points = sweep_points([parse_vary(v) for v in args.vary], args.samples, args.seed)
+        base['controllers'] = controllers
+        parse(base)
+        run_sweep(base, controllers, points, Path(args.out), args.jobs,
+                  args.spec_error_mm * 1e-3, args.spec_torque_std, not args.no_plots)
+    except (SweepError, ScenarioError) as exc:
+        print(f'fmtej-sweep: {exc}', file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

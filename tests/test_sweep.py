@@ -1,0 +1,83 @@
+"""fmtej-sweep (issue #16, item 3): the grid or a Latin hypercube over scenario fields."""
+
+import csv
+import json
+import math
+
+import pytest
+
+from fmtej_sim import sweep
+from fmtej_sim.experiment import main as experiment_main
+
+SKIP = {'wall_time_s', 'real_time_factor'}      # the only figures two runs may differ in
+
+
+def test_vary_takes_a_list_or_lo_hi_n_and_names_the_field_when_it_cannot():
+    assert sweep.parse_vary('plant.coulomb=[0.02, 0.05, 0.1]') == (
+        'plant.coulomb', [0.02, 0.05, 0.1], None)
+    field, grid, rng = sweep.parse_vary('plant.elbow_latency_s=0:0.05:6')
+    assert field == 'plant.elbow_latency_s' and rng == (0.0, 0.05)
+    assert grid == pytest.approx([0.0, 0.01, 0.02, 0.03, 0.04, 0.05])
+    assert sweep.parse_vary('plant=[rig, table5]') == ('plant', ['rig', 'table5'], None)
+    for bad, word in (('plant.coulomb', 'FIELD=VALUES'), ('plant.coulomb=1:2', 'lo:hi:n'),
+                      ('seed=0:1:x', 'lo:hi:n'), ('seed=[]', 'non-empty')):
+        with pytest.raises(sweep.SweepError, match=word):
+            sweep.parse_vary(bad)
+
+
+def test_the_grid_is_every_combination_and_the_hypercube_hits_every_stratum():
+    varies = [sweep.parse_vary('a=[1, 2]'), sweep.parse_vary('b=0:1:3')]
+    grid = sweep.sweep_points(varies)
+    assert len(grid) == 6 and {(p['a'], p['b']) for p in grid} == {
+        (a, b) for a in (1, 2) for b in (0.0, 0.5, 1.0)}
+    points = sweep.sweep_points(varies, samples=10, seed=4)
+    assert points == sweep.sweep_points(varies, samples=10, seed=4)     # reproducible
+    b = sorted(p['b'] for p in points)
+    assert [math.floor(v * 10) for v in b] == list(range(10))            # one per stratum
+    assert {p['a'] for p in points} <= {1, 2}
+    with pytest.raises(sweep.SweepError, match='varied twice'):
+        sweep.sweep_points([varies[0], varies[0]])
+
+
+def test_a_field_the_scenario_does_not_take_is_refused_by_name(tmp_path, capsys):
+    status = sweep.main(['--vary', 'plant.friction_of_the_moon=[1, 2]', '--duration', '4',
+                         '--out', str(tmp_path / 'out'), '--no-plots'])
+    assert status == 2
+    assert 'plant.friction_of_the_moon' in capsys.readouterr().err
+    assert not (tmp_path / 'out' / 'runs.csv').exists()
+
+
+def test_a_sweep_over_four_points_reproduces_the_four_experiments(tmp_path):
+    """Issue #16's check: the sweep's rows are the individual fmtej-experiment runs' metrics,
+    to the last digit (the same scalar closed loop), and the summary scores them."""
+    out = tmp_path / 'sweep'
+    assert sweep.main(['--scenario', 'case2', '--controllers', 'fmtej_rig',
+                       '--vary', 'plant.elbow_latency_s=[0.0, 0.03]', '--vary', 'seed=[0, 3]',
+                       '--duration', '4', '--jobs', '2', '--out', str(out)]) == 0
+    with open(out / 'runs.csv') as handle:
+        rows = list(csv.DictReader(handle))
+    assert len(rows) == 4
+    for row in rows:
+        folder = tmp_path / f'exp{row["run"]}'
+        assert experiment_main(['--scenario', 'case2', '--controller', 'fmtej_rig',
+                                '--set', f'plant.elbow_latency_s={row["plant.elbow_latency_s"]}',
+                                '--seed', row['seed'], '--duration', '4', '--out',
+                                str(folder), '--no-plots']) == 0
+        metrics = json.loads((folder / 'fmtej_rig' / 'metrics.json').read_text())['metrics']
+        compared = 0
+        for key, value in metrics.items():
+            if key in SKIP or isinstance(value, str) or key not in row:
+                continue
+            got = float(row[key]) if row[key] not in ('', 'None') else None
+            want = None if value is None else float(value)
+            assert got == want or (got is not None and want is not None and math.isnan(got)
+                                   and math.isnan(want)), (row['run'], key, got, want)
+            compared += 1
+        assert compared >= 20
+    # The latency and the seed change the result, the spec scores it, the plot exists.
+    errors = {(r['plant.elbow_latency_s'], r['seed']): float(r['steady_state_error_m'])
+              for r in rows}
+    assert len(set(errors.values())) == 4
+    summary = (out / 'summary.md').read_text()
+    assert '| fmtej_rig |' in summary and 'robustness score' in summary
+    assert (out / 'fmtej_rig_steady_state_error.png').is_file()
