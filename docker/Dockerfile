@@ -33,9 +33,12 @@ RUN apt-get update \
     && rosdep install --from-paths src --ignore-src -y --rosdistro "$ROS_DISTRO" \
     && rm -rf /var/lib/apt/lists/*
 
-# scikit-fuzzy has no rosdep key; pip, with the same pin as requirements.txt. It has no
-# declared dependencies of its own: scipy and networkx come from rosdep above.
-RUN pip3 install --no-cache-dir --break-system-packages scikit-fuzzy==0.5.0
+# scikit-fuzzy has no rosdep key, and distributed (dask's, for fmtej-sweep --scheduler; it
+# pins its dask) none this test knows of; pip, with the same pins as requirements.txt.
+# scikit-fuzzy declares no dependencies of its own (scipy and networkx come from rosdep above);
+# distributed brings its own from PyPI (dask, tornado, msgpack, ...).
+RUN pip3 install --no-cache-dir --break-system-packages scikit-fuzzy==0.5.0 \
+    distributed==2026.8.0
 
 RUN source "/opt/ros/$ROS_DISTRO/setup.bash" \
     && colcon build --base-paths src --event-handlers console_direct+

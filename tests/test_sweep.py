@@ -81,3 +81,27 @@ def test_a_sweep_over_four_points_reproduces_the_four_experiments(tmp_path):
     summary = (out / 'summary.md').read_text()
     assert '| fmtej_rig |' in summary and 'robustness score' in summary
     assert (out / 'fmtej_rig_steady_state_error.png').is_file()
+
+
+def test_the_sweep_on_a_dask_cluster_equals_the_local_one(tmp_path):
+    """Issue #16, item 4: the same chunks on a dask.distributed LocalCluster (standing in for a
+    cluster) give the same rows as the local processes."""
+    distributed = pytest.importorskip('distributed')
+    base = sweep.load_scenario('case2')
+    base['duration'] = 4.0
+    points = sweep.sweep_points([sweep.parse_vary('plant.elbow_latency_s=0:0.04:3'),
+                                 sweep.parse_vary('seed=[0, 1]')])
+    local = sweep.run_sweep(base, ['fmtej_rig'], points, tmp_path / 'local', jobs=2,
+                            plots=False, log=lambda _: None)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  host='127.0.0.1', dashboard_address=None) as cluster:
+        remote = sweep.run_sweep(base, ['fmtej_rig'], points, tmp_path / 'dask',
+                                 plots=False, log=lambda _: None, scheduler=cluster, chunk=2)
+    assert len(local) == len(remote) == 6
+
+    def comparable(rows):
+        return [(r['run'], r['point'], r['within_spec'], json.dumps(
+            {k: v for k, v in r['metrics'].items() if k not in SKIP}, sort_keys=True))
+            for r in rows]
+    assert comparable(local) == comparable(remote)
+    assert 'Dask at' in (tmp_path / 'dask' / 'summary.md').read_text()

@@ -7,7 +7,9 @@ Each ``--vary FIELD=VALUES`` names a scenario field as ``--set`` does (``plant.c
 are the grid of every combination; with ``--samples N --seed S`` they are N points of a Latin
 hypercube, reproducible from S: over lo..hi of a ``lo:hi:n`` field, over the choices of a
 list. Every run is one offline closed loop (:func:`fmtej_sim.experiment.simulate`, the scalar
-reference path) of each ``--controllers`` name, run on ``--jobs`` local processes.
+reference path) of each ``--controllers`` name. The runs go in chunks of ``--chunk`` to
+``--jobs`` local processes, or with ``--scheduler tcp://HOST:8786`` to a Dask cluster
+(``dask.distributed``; docs/performance.md): the same chunks, the same results.
 
 Writes ``OUT/runs.csv`` (one row per run: the run number, the controller, each varied value,
 then every metric of metrics.json), ``OUT/summary.md`` (the robustness score of each
@@ -17,8 +19,8 @@ fields, or a robustness curve over one. The spec (``--spec-error-mm``, ``--spec-
 and the rule: steady-state error and torque std after the transient within their bounds, and
 the task never lost at a singular effective Jacobian (``min_abs_ja_eff_m`` > 0).
 
-Not (yet) here, of issue #16: the batched simulator, the Dask scheduler, Parquet output and
-the tuner; each run costs one scalar closed loop.
+Not (yet) here, of issue #16: the batched simulator, Parquet output and the tuner; each run
+costs one scalar closed loop.
 """
 
 import argparse
@@ -28,13 +30,15 @@ import csv
 import itertools
 import json
 import math
+import multiprocessing
 import os
 from pathlib import Path
 import sys
 import time
 from typing import Any
 
-from fmtej_sim.loop_study import run_all
+from fmtej_sim.loop_study import run_one
+from fmtej_sim.progress import bar as progress_bar, enable as enable_progress
 from fmtej_sim.scenario import (apply_override, load_scenario, load_yaml, parse,
                                 ScenarioError)
 import numpy as np
@@ -142,6 +146,43 @@ def within_spec(metrics: Mapping[str, Any], error_m: float, torque_std_nm: float
             and (ja is None or not math.isfinite(ja) or ja > 0.0))
 
 
+def run_chunk(tasks: Sequence[tuple[Any, str, Any]]) -> dict[Any, dict[str, Any]]:
+    """Run a chunk of (key, controller, scenario) tasks in this process; {key: metrics}."""
+    return dict(run_one(task) for task in tasks)
+
+
+def execute(tasks: Sequence[tuple[Any, str, Any]], jobs: int = 1, scheduler: Any = None,
+            chunk: int = 4, done: Callable[[int], Any] | None = None
+            ) -> dict[Any, dict[str, Any]]:
+    """
+    Run the tasks in chunks: here (one job), on a local process pool, or on Dask.
+
+    ``scheduler``: a Dask scheduler address (``tcp://HOST:8786``) or a
+    ``dask.distributed.LocalCluster``; None: local processes. ``done(n)`` is called as each
+    chunk of n tasks comes back.
+    """
+    chunks = [list(tasks[i:i + chunk]) for i in range(0, len(tasks), max(1, chunk))]
+    out: dict[Any, dict[str, Any]] = {}
+
+    def take(part):
+        out.update(part)
+        if done is not None:
+            done(len(part))
+    if scheduler is not None:
+        from distributed import as_completed, Client     # dask.distributed
+        with Client(scheduler) as client:
+            for future in as_completed(client.map(run_chunk, chunks, pure=False)):
+                take(future.result())
+    elif jobs <= 1:
+        for part in map(run_chunk, chunks):
+            take(part)
+    else:
+        with multiprocessing.get_context('fork').Pool(jobs) as pool:
+            for part in pool.imap_unordered(run_chunk, chunks):
+                take(part)
+    return out
+
+
 def write_runs(path: Path, rows: Sequence[Mapping[str, Any]], fields: Sequence[str]) -> None:
     """Write runs.csv: run, controller, the varied fields, then the metrics (sorted)."""
     metric_keys = sorted({k for r in rows for k in r['metrics']})
@@ -199,7 +240,8 @@ def _plots(out: Path, rows: Sequence[Mapping[str, Any]], fields: Sequence[str],
 
 def run_sweep(base: Mapping[str, Any], controllers: Sequence[str], points: Sequence[Point],
               out: Path, jobs: int = 1, error_m: float = 1e-3, torque_std_nm: float = 0.05,
-              plots: bool = True, log: Callable[[str], object] = print) -> list[dict[str, Any]]:
+              plots: bool = True, log: Callable[[str], object] = print, scheduler: Any = None,
+              chunk: int = 4) -> list[dict[str, Any]]:
     """
     Run every point with every controller; write runs.csv, summary.md and plots.
 
@@ -212,9 +254,13 @@ def run_sweep(base: Mapping[str, Any], controllers: Sequence[str], points: Seque
     tasks = [((k, name), name, scenario_for(base, point))
              for k, point in enumerate(points) for name in controllers]
     start = time.perf_counter()
+    where = f'Dask at {scheduler}' if scheduler is not None else f'{jobs} process(es)'
     log(f'fmtej-sweep: {len(points)} points x {len(controllers)} controllers = {len(tasks)} '
-        f'runs on {jobs} process(es)')
-    results = run_all(tasks, jobs, log)
+        f'runs on {where}')
+    duration = float(base['duration'])
+    with progress_bar(len(tasks) * duration, 'fmtej-sweep') as tick:
+        results = execute(tasks, jobs, scheduler, chunk,
+                          None if tick is None else lambda n: tick(n * duration))
     wall = time.perf_counter() - start
     rows = []
     for k, point in enumerate(points):
@@ -227,8 +273,7 @@ def run_sweep(base: Mapping[str, Any], controllers: Sequence[str], points: Seque
     made = _plots(out, rows, fields, controllers) if plots else []
     lines = [f'# fmtej-sweep: {base.get("name", "scenario")}', '',
              f'{len(points)} points of {", ".join(fields)}; {len(tasks)} closed loops of '
-             f'{float(base["duration"]):g} s in {wall:.1f} s of wall time on {jobs} '
-             'process(es).', '',
+             f'{duration:g} s in {wall:.1f} s of wall time on {where}.', '',
              f'Spec: steady-state error <= {error_m * 1e3:g} mm, torque std after the '
              f'transient <= {torque_std_nm:g} N m, the task never lost at Ja~ = 0.', '',
              '| controller | robustness score (runs within spec) | median steady-state error '
@@ -263,15 +308,20 @@ def main(argv: Sequence[str] | None = None) -> int:
                         'grid')
     parser.add_argument('--seed', type=int, default=0, help='of the Latin hypercube')
     parser.add_argument('--duration', type=float, help='simulated time of each run (s)')
-    parser.add_argument('--jobs', type=int, default=os.cpu_count() or 1)
+    parser.add_argument('--jobs', type=int, default=os.cpu_count() or 1,
+                        help='local worker processes (without --scheduler)')
+    parser.add_argument('--scheduler', metavar='tcp://HOST:8786',
+                        help='a Dask scheduler to send the chunks to instead')
+    parser.add_argument('--chunk', type=int, default=4, help='runs per task')
     parser.add_argument('--spec-error-mm', type=float, default=1.0)
     parser.add_argument('--spec-torque-std', type=float, default=0.05, help='N m')
     parser.add_argument('--no-plots', action='store_true')
     parser.add_argument('--out', default='results/sweep')
     args = parser.parse_args(argv)
+    enable_progress()
     try:
-        if args.jobs < 1:
-            raise SweepError('--jobs must be >= 1')
+        if args.jobs < 1 or args.chunk < 1:
+            raise SweepError('--jobs and --chunk must be >= 1')
         base = load_scenario(args.scenario)
         for assignment in args.overrides:
             apply_override(base, assignment)
@@ -282,7 +332,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         base['controllers'] = controllers
         parse(base)
         run_sweep(base, controllers, points, Path(args.out), args.jobs,
-                  args.spec_error_mm * 1e-3, args.spec_torque_std, not args.no_plots)
+                  args.spec_error_mm * 1e-3, args.spec_torque_std, not args.no_plots,
+                  scheduler=args.scheduler, chunk=args.chunk)
     except (SweepError, ScenarioError) as exc:
         print(f'fmtej-sweep: {exc}', file=sys.stderr)
         return 2
