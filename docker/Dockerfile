@@ -33,12 +33,13 @@ RUN apt-get update \
     && rosdep install --from-paths src --ignore-src -y --rosdistro "$ROS_DISTRO" \
     && rm -rf /var/lib/apt/lists/*
 
-# scikit-fuzzy has no rosdep key, and distributed (dask's, for fmtej-sweep --scheduler; it
-# pins its dask) none this test knows of; pip, with the same pins as requirements.txt.
-# scikit-fuzzy declares no dependencies of its own (scipy and networkx come from rosdep above);
-# distributed brings its own from PyPI (dask, tornado, msgpack, ...).
+# No rosdep key for scikit-fuzzy, nor one tests/test_packaging.py knows of for distributed
+# (dask's, for fmtej-sweep --scheduler; it pins its dask) and cmaes (fmtej-tune): pip, with
+# the same pins as requirements.txt. scikit-fuzzy declares no dependencies of its own (scipy
+# and networkx come from rosdep above); distributed brings its own from PyPI (dask, tornado,
+# msgpack, ...), cmaes needs numpy only.
 RUN pip3 install --no-cache-dir --break-system-packages scikit-fuzzy==0.5.0 \
-    distributed==2026.8.0
+    distributed==2026.8.0 cmaes==0.13.1
 
 RUN source "/opt/ros/$ROS_DISTRO/setup.bash" \
     && colcon build --base-paths src --event-handlers console_direct+

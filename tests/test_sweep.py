@@ -105,3 +105,33 @@ def test_the_sweep_on_a_dask_cluster_equals_the_local_one(tmp_path):
             for r in rows]
     assert comparable(local) == comparable(remote)
     assert 'Dask at' in (tmp_path / 'dask' / 'summary.md').read_text()
+
+
+def test_the_tuner_writes_a_parameter_file_and_judges_on_held_out_variations(
+        tmp_path, capsys):
+    """fmtej-tune (issue #16, item 5) on a tiny budget: the held-out table compares the tuned
+    values with the starting ones on runs the search never saw, and tuned.yaml is a controller
+    node parameter file with the node's own parameter names."""
+    import yaml
+
+    from fmtej_controller.parameters import parameter_specs
+    from fmtej_controller.registry import controller_config
+    from fmtej_sim import tune
+    out = tmp_path / 'tune'
+    assert tune.main(['--vary', 'plant.elbow_latency_s=0:0.03:4', '--train', '2',
+                      '--held-out', '3', '--generations', '2', '--population', '4',
+                      '--duration', '4', '--jobs', '2', '--out', str(out)]) == 0
+    text = (out / 'tune.md').read_text()
+    assert '| paper |' in text and '| tuned |' in text and '3 held-out' in text
+    params = yaml.safe_load((out / 'tuned.yaml').read_text())['fmtej_controller'][
+        'ros__parameters']
+    names = {s.name for s in parameter_specs(controller_config('fmtej_rig'))}
+    assert set(params) - {'controller'} <= names and {'kp', 'e_max_m'} <= set(params)
+    # Within the search box around the starting values.
+    start = controller_config('fmtej_rig')
+    assert math.exp(-tune.SPAN) - 1e-9 <= params['kp'] / start.kp <= math.exp(tune.SPAN) + 1e-9
+    # The training cost can only come down from generation to generation (the best so far).
+    costs = [float(c) for c in text.rsplit(':', 1)[1].split(',')]
+    assert costs == sorted(costs, reverse=True)
+    assert tune.main(['--duration', '4']) == 2
+    assert '--vary' in capsys.readouterr().err

@@ -36,6 +36,7 @@ setup(
             'state_publisher_node = fmtej_sim.state_publisher_node:main',
             'fmtej-analyze = fmtej_sim.analyze:main',
             'fmtej-sweep = fmtej_sim.sweep:main',
+            'fmtej-tune = fmtej_sim.tune:main',
             'fmtej-bag-recover = fmtej_sim.bag_recover:main',
             'fmtej-bench-graph = fmtej_sim.bench_graph:main',
             'fmtej-bench-drive = fmtej_sim.bench_drive:main',

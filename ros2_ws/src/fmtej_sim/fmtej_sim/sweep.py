@@ -90,7 +90,7 @@ def latin_hypercube(ranges: Sequence[tuple[float, float] | int], samples: int,
     indices 0..k-1 spread the same way (a list of choices).
     """
     rng = np.random.default_rng(seed)
-    columns = []
+    columns: list[list[Any]] = []
     for r in ranges:
         u = (rng.permutation(samples) + rng.uniform(0.0, 1.0, samples)) / samples
         if isinstance(r, int):
@@ -117,7 +117,7 @@ def sweep_points(varies: Sequence[tuple[str, list[Any], tuple[float, float] | No
             for row in rows]
 
 
-def scenario_for(base: Mapping[str, Any], point: Point) -> Any:
+def scenario_for(base: Mapping[str, Any], point: Mapping[str, Any]) -> Any:
     """
     Return the parsed scenario of ``base`` with the point's fields set.
 
@@ -262,7 +262,7 @@ def run_sweep(base: Mapping[str, Any], controllers: Sequence[str], points: Seque
         results = execute(tasks, jobs, scheduler, chunk,
                           None if tick is None else lambda n: tick(n * duration))
     wall = time.perf_counter() - start
-    rows = []
+    rows: list[dict[str, Any]] = []
     for k, point in enumerate(points):
         for name in controllers:
             metrics = results[(k, name)]
