@@ -5,7 +5,8 @@
 # on the ideal loop (measure, compute, act at each tick), as the paper's simulation does;
 # `loop` is the study of the rig's loop.
 #
-#   bash scripts/studies.sh [ambiguities|readings|integration|damping|camera|drive|loop|all]
+#   bash scripts/studies.sh [ambiguities|readings|integration|damping|camera|drive|loop|
+#                            performance|all]
 #   (default: all)
 #
 # Bootstraps like scripts/main.sh; results go to results/studies/<name>/. `camera` (docs/
@@ -17,7 +18,9 @@
 # (docs/delay-margins.md, docs/control-laws.md) is fmtej-study-loop: the delay margins of each
 # law on both arms, fmtej_rig's ablation and its figures against issue #12's bounds over 8
 # seeds, written to docs/delay-margins.md and docs/figures/margins_*.png; about 10 minutes on
-# two cores.
+# two cores. `performance` (docs/performance.md) is fmtej-bench-sim, the robustness map of
+# fmtej-sweep over the shoulder's Coulomb friction and the camera's latency (docs/sweep/) and
+# fmtej-tune's held-out comparison (docs/tune/); a few minutes.
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd -P)
 cd "$root"
@@ -103,6 +106,20 @@ exec bash scripts/isolate.sh bash -c '
     run loop_rig --scenario case2 --controller all
     echo "== fmtej-study-loop --out docs"
     fmtej_run fmtej_sim fmtej-study-loop --out docs | tail -n 1
+  fi
+  if [ "$which" = all ] || [ "$which" = performance ]; then
+    echo "== fmtej-bench-sim --repeat 3"
+    fmtej_run fmtej_sim fmtej-bench-sim --repeat 3 | tail -n 3
+    echo "== fmtej-sweep (docs/sweep)"
+    rm -rf docs/sweep
+    fmtej_run fmtej_sim fmtej-sweep --scenario case2 --controllers fmtej_rig,fmtej \
+      --vary "plant.coulomb=[[0.0,0.0],[0.015,0.0],[0.03,0.0],[0.045,0.0],[0.06,0.0]]" \
+      --vary plant.elbow_latency_s=0:0.1:6 --duration 30 --out docs/sweep
+    echo "== fmtej-tune (docs/tune)"
+    rm -rf docs/tune
+    fmtej_run fmtej_sim fmtej-tune --scenario case2 --controller fmtej_rig \
+      --vary plant.elbow_latency_s=0:0.1:6 --vary plant.actuation_delay_s=0:0.004:5 \
+      --train 6 --held-out 16 --generations 6 --population 8 --duration 15 --out docs/tune
   fi
   if [ "$which" = all ] || [ "$which" = damping ]; then
     for b in 0.0 0.005 0.02; do

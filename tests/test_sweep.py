@@ -130,8 +130,34 @@ def test_the_tuner_writes_a_parameter_file_and_judges_on_held_out_variations(
     # Within the search box around the starting values.
     start = controller_config('fmtej_rig')
     assert math.exp(-tune.SPAN) - 1e-9 <= params['kp'] / start.kp <= math.exp(tune.SPAN) + 1e-9
+    # The controller node takes the file: its law runs with the tuned values.
+    rclpy = pytest.importorskip('rclpy')
+    from rclpy.context import Context
+    from rclpy.parameter import Parameter
+
+    from fmtej_controller.controller_node import ControllerNode
+    context = Context()
+    rclpy.init(context=context)
+    node = ControllerNode(context=context, parameter_overrides=[
+        Parameter(k, value=v) for k, v in params.items()])
+    try:
+        config = node._controller.config
+        assert (config.kp, config.kd, config.ki, config.e_max, config.de_max) == (
+            params['kp'], params['kd'], params['ki'], params['e_max_m'], params['de_max_mps'])
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
     # The training cost can only come down from generation to generation (the best so far).
     costs = [float(c) for c in text.rsplit(':', 1)[1].split(',')]
     assert costs == sorted(costs, reverse=True)
     assert tune.main(['--duration', '4']) == 2
     assert '--vary' in capsys.readouterr().err
+
+
+def test_a_per_joint_field_is_plotted_by_the_component_that_varies():
+    rows = [{'point': {'plant.coulomb': [c, 0.0], 'seed': s}} for c in (0.01, 0.03)
+            for s in (0, 1)]
+    assert sweep.plot_axis(rows, 'plant.coulomb') == ('plant.coulomb[0]',
+                                                      [0.01, 0.01, 0.03, 0.03])
+    assert sweep.plot_axis(rows, 'seed') == ('seed', [0.0, 1.0, 0.0, 1.0])
+    assert sweep.plot_axis([{'point': {'plant': 'rig'}}], 'plant') is None

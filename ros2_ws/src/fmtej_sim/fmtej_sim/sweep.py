@@ -198,30 +198,48 @@ def write_runs(path: Path, rows: Sequence[Mapping[str, Any]], fields: Sequence[s
                              int(r['within_spec'])])
 
 
+def plot_axis(rows: Sequence[Mapping[str, Any]], field: str) -> tuple[str, list[float]] | None:
+    """
+    Return (label, value per row) of a varied field for a plot axis, or None.
+
+    A number is itself; a list of numbers (a per-joint field such as ``plant.coulomb``) is
+    its first component that changes between the runs, labelled ``field[k]``.
+    """
+    values = [r['point'][field] for r in rows]
+
+    def number(v):
+        return isinstance(v, (int, float)) and not isinstance(v, bool)
+    if all(number(v) for v in values):
+        return field, [float(v) for v in values]
+    if all(isinstance(v, list) and v and all(number(c) for c in v) for v in values):
+        width = min(len(v) for v in values)
+        for k in range(width):
+            if len({v[k] for v in values}) > 1:
+                return f'{field}[{k}]', [float(v[k]) for v in values]
+    return None
+
+
 def _plots(out: Path, rows: Sequence[Mapping[str, Any]], fields: Sequence[str],
            controllers: Sequence[str]) -> list[str]:
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
-    numeric = [f for f in fields if all(isinstance(r['point'][f], (int, float))
-                                        for r in rows)]
     made = []
     for name in controllers:
         mine = [r for r in rows if r['controller'] == name]
         ss = np.array([r['metrics']['steady_state_error_m'] * 1e3 for r in mine])
-        if len(numeric) >= 2:
-            fx, fy = numeric[:2]
-            x = np.array([r['point'][fx] for r in mine], float)
-            y = np.array([r['point'][fy] for r in mine], float)
+        axes = [a for a in (plot_axis(mine, f) for f in fields) if a is not None]
+        if len(axes) >= 2:
+            (fx, x), (fy, y) = axes[0], axes[1]
+            x, y = np.array(x), np.array(y)
             fig, ax = plt.subplots(figsize=(6, 4.5))
             sc = ax.scatter(x, y, c=np.log10(np.maximum(ss, 1e-6)), cmap='viridis', s=80,
                             marker='s')
             fig.colorbar(sc, ax=ax, label='log10 steady-state error (mm)')
             ax.set_xlabel(fx)
             ax.set_ylabel(fy)
-        elif numeric:
-            fx = numeric[0]
-            x = np.array([r['point'][fx] for r in mine], float)
+        elif axes:
+            fx, x = axes[0][0], np.array(axes[0][1])
             order = np.argsort(x)
             fig, ax = plt.subplots(figsize=(6, 4))
             ax.semilogy(x[order], np.maximum(ss[order], 1e-6), 'o-')
