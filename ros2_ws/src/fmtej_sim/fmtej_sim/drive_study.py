@@ -19,6 +19,7 @@ mm) of each seed and their mean. docs/drive.md quotes the table of
 import argparse
 from typing import Any, TYPE_CHECKING
 
+from fmtej_sim.progress import bar as progress_bar, enable as enable_progress
 import numpy as np
 
 if TYPE_CHECKING:
@@ -44,9 +45,13 @@ def case2_law(period: float) -> tuple[Any, 'PlantParams']:
     return build_controller(params.arm, parse(scenario).config('fmtej')), params
 
 
+DURATION = 20.0
+"""Simulated seconds of each run (s): case 2 settles in about 7."""
+
+
 def lockstep(period: float = 1e-3, sample_period: float | None = None, delay: float = 0.0,
              serial_line: bool = False, speed_delay: float = 0.0, seed: int = 0,
-             duration: float = 20.0,
+             duration: float = DURATION,
              baud: int = 115200) -> tuple[float, list[tuple[float, float]]]:
     """
     One lockstep run of case 2.
@@ -138,13 +143,18 @@ def main(argv: list[str] | None = None) -> None:
                             lag))
     print(f'case 2, rig preset, the law stepped on each {args.sample_hz:g} Hz shoulder '
           f'reading; steady-state error (mm) per seed, and their mean')
-    for label, delay, serial_line, lag in configs:
-        values = [1e3 * lockstep(sample_period=1.0 / args.sample_hz, delay=delay * 1e-3,
-                                 serial_line=serial_line, speed_delay=lag * 1e-3,
-                                 seed=seed)[0]
-                  for seed in range(args.seeds)]
-        print(f'{label:36s} ' + ' '.join(f'{v:.3f}' for v in values)
-              + f'  mean {np.mean(values):.3f}', flush=True)
+    enable_progress()
+    with progress_bar(len(configs) * args.seeds * DURATION, 'fmtej-study-drive') as tick:
+        for label, delay, serial_line, lag in configs:
+            values = []
+            for seed in range(args.seeds):
+                values.append(1e3 * lockstep(sample_period=1.0 / args.sample_hz,
+                                             delay=delay * 1e-3, serial_line=serial_line,
+                                             speed_delay=lag * 1e-3, seed=seed)[0])
+                if tick is not None:
+                    tick(DURATION)
+            print(f'{label:36s} ' + ' '.join(f'{v:.3f}' for v in values)
+                  + f'  mean {np.mean(values):.3f}', flush=True)
 
 
 if __name__ == '__main__':
