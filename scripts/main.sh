@@ -9,10 +9,12 @@
 # runs the installed `fmtej-graph` console script of fmtej_sim inside scripts/isolate.sh with
 # scripts/env.sh sourced, from the repository root:
 #
-#   fmtej-graph --scenario case2 --controller fmtej_rig [GRAPH-ARG...]
+#   fmtej-graph --scenario case2 --controller fmtej_rig --tf [GRAPH-ARG...]
 #
-# which starts plant_node (sim time), controller_node and recorder_node as processes, runs the
-# scenario's duration, and leaves results/graph/<scenario>-<controller>-<date-time>/ with the
+# which starts plant_node (sim time), controller_node and recorder_node as processes (and, for
+# --tf, joint_state_merger and state_publisher_node: the bag then has the arm's /tf and
+# fmtej/controller_state for RViz, Foxglove and PlotJuggler), runs the scenario's duration, and
+# leaves results/graph/<scenario>-<controller>-<date-time>/ with the
 # bag (MCAP), params.yaml, the node logs and analysis/bag/{timeseries.csv,metrics.json,*.png}.
 # Later arguments win (--scenario, --controller, --plant, --duration, --out, ...).
 set -euo pipefail
@@ -21,5 +23,5 @@ cd "$root"
 bash scripts/bootstrap.sh
 exec bash scripts/isolate.sh bash -c '
   source scripts/env.sh || exit 1
-  fmtej_run fmtej_sim fmtej-graph --scenario case2 --controller fmtej_rig "$@"
+  fmtej_run fmtej_sim fmtej-graph --scenario case2 --controller fmtej_rig --tf "$@"
 ' fmtej-main "$@"
