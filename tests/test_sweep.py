@@ -161,3 +161,12 @@ def test_a_per_joint_field_is_plotted_by_the_component_that_varies():
                                                       [0.01, 0.01, 0.03, 0.03])
     assert sweep.plot_axis(rows, 'seed') == ('seed', [0.0, 1.0, 0.0, 1.0])
     assert sweep.plot_axis([{'point': {'plant': 'rig'}}], 'plant') is None
+
+
+def test_the_spec_takes_error_torque_quality_and_the_task_at_a_singular_jacobian():
+    good = {'steady_state_error_m': 2e-4, 'torque_std_nm': 0.01, 'degenerate_fraction': 0.0}
+    assert sweep.within_spec(good, 1e-3, 0.05)
+    assert not sweep.within_spec(dict(good, steady_state_error_m=2e-3), 1e-3, 0.05)
+    assert not sweep.within_spec(dict(good, torque_std_nm=0.4), 1e-3, 0.05)
+    assert not sweep.within_spec(dict(good, degenerate_fraction=0.01), 1e-3, 0.05)
+    assert not sweep.within_spec(dict(good, steady_state_error_m=math.nan), 1e-3, 0.05)

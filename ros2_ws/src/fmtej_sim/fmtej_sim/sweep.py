@@ -17,7 +17,7 @@ controller: the fraction of its runs inside the spec, in the style of the double
 benchmark's robustness score) and plots: a heat map of the steady-state error over two varied
 fields, or a robustness curve over one. The spec (``--spec-error-mm``, ``--spec-torque-std``)
 and the rule: steady-state error and torque std after the transient within their bounds, and
-the task never lost at a singular effective Jacobian (``min_abs_ja_eff_m`` > 0).
+the task never lost at a singular effective Jacobian (no step with |det Ja~| below ja_min).
 
 Not (yet) here, of issue #16: the batched simulator, Parquet output and the tuner; each run
 costs one scalar closed loop.
@@ -138,12 +138,22 @@ def check_fields(base: Mapping[str, Any], point: Point) -> None:
             raise SweepError(f'--vary {field}: {exc}') from None
 
 
+def task_kept(metrics: Mapping[str, Any]) -> bool:
+    """
+    Return whether the law never met a singular effective Jacobian.
+
+    No step with |det Ja~| below the law's ja_min (``degenerate_fraction``: the accumulators
+    froze there, the task was lost for that time).
+    """
+    degenerate = metrics.get('degenerate_fraction')
+    return degenerate is None or not degenerate > 0.0
+
+
 def within_spec(metrics: Mapping[str, Any], error_m: float, torque_std_nm: float) -> bool:
     """Return whether a run is inside the spec: error, torque quality, the task kept."""
     ss, std = metrics['steady_state_error_m'], metrics['torque_std_nm']
-    ja = metrics.get('min_abs_ja_eff_m')
     return (math.isfinite(ss) and ss <= error_m and math.isfinite(std) and std <= torque_std_nm
-            and (ja is None or not math.isfinite(ja) or ja > 0.0))
+            and task_kept(metrics))
 
 
 def run_chunk(tasks: Sequence[tuple[Any, str, Any]]) -> dict[Any, dict[str, Any]]:
@@ -293,7 +303,8 @@ def run_sweep(base: Mapping[str, Any], controllers: Sequence[str], points: Seque
              f'{len(points)} points of {", ".join(fields)}; {len(tasks)} closed loops of '
              f'{duration:g} s in {wall:.1f} s of wall time on {where}.', '',
              f'Spec: steady-state error <= {error_m * 1e3:g} mm, torque std after the '
-             f'transient <= {torque_std_nm:g} N m, the task never lost at Ja~ = 0.', '',
+             f'transient <= {torque_std_nm:g} N m, the task never lost at a singular Ja~ '
+             '(no step with |det Ja~| below ja_min).', '',
              '| controller | robustness score (runs within spec) | median steady-state error '
              '(mm) | worst (mm) | median torque std (N m) |', '|---|---|---|---|---|']
     for name in controllers:

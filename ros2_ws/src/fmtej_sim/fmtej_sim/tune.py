@@ -33,7 +33,7 @@ from fmtej_controller.registry import controller_config
 from fmtej_sim.progress import enable as enable_progress
 from fmtej_sim.scenario import load_scenario, parse, ScenarioError
 from fmtej_sim.sweep import (execute, parse_vary, scenario_for, sweep_points, SweepError,
-                             within_spec)
+                             task_kept, within_spec)
 import numpy as np
 import yaml
 
@@ -47,9 +47,7 @@ SPAN = 1.5
 def run_cost(metrics: Mapping[str, Any], torque_std_nm: float) -> float:
     """Return one run's cost: log10(error / 1 mm) and the penalties of the module doc."""
     ss, std = metrics['steady_state_error_m'], metrics['torque_std_nm']
-    ja = metrics.get('min_abs_ja_eff_m')
-    if not (math.isfinite(ss) and math.isfinite(std)) or (
-            ja is not None and math.isfinite(ja) and ja <= 0.0):
+    if not (math.isfinite(ss) and math.isfinite(std)) or not task_kept(metrics):
         return 10.0
     return (math.log10(max(ss, 1e-9) / 1e-3)
             + 10.0 * max(0.0, std - torque_std_nm) / torque_std_nm)
