@@ -203,7 +203,10 @@ def _activate_drive(probe, procs):
     get = probe.node.create_client(GetState, '/fmtej_drive/get_state')
     for transition, goal in ((Transition.TRANSITION_CONFIGURE, 'inactive'),
                              (Transition.TRANSITION_ACTIVATE, 'active')):
-        probe.transition(change, get, transition, goal, procs)
+        try:
+            probe.transition(change, get, transition, goal, procs)
+        except AssertionError as exc:       # the drive's own words on why
+            raise AssertionError(f'{exc}\n--- drive\n{stop_process(procs["drive"])}') from None
     return change, get
 
 
@@ -440,7 +443,9 @@ def test_what_happens_when_a_process_dies(tmp_path):
         # A killed drive node leaves the MCDC as it was: enabled at its last output.
         procs['drive'] = start_node('fmtej_controller', 'drive_node', [
             '-p', f'port:={tmp_path / "mcdc"}', '-p', 'send_on_command:=true',
-            '-p', 'command_timeout_s:=10.0'])
+            # the HIL drive's reply timeout: at the 50 ms default, one configure in six
+            # got no reply to ANSW2 twice here, while the new process started up
+            '-p', 'reply_timeout_s:=0.2', '-p', 'command_timeout_s:=10.0'])
         _activate_drive(probe, procs)
         push = probe.node.create_publisher(Float64MultiArray, 'effort_controller/commands',
                                            QoSProfile(depth=10,
