@@ -199,9 +199,9 @@ def test_a_stalled_drive_is_settled_and_retried_and_its_late_answers_are_not_mis
         h.emulator.inject('stall')
         h.spin(0.5, command=TAU)
         assert h.state == 'active' and d.enabled
-        # One retry; or two, in two exchanges, when the retry's fresh answer queued behind the
-        # stall's late ones took over a reply timeout too (a fresh clone's run, once). Two in
-        # one exchange would be a fault, and the node would not be active.
+        # One retry; or two, in two exchanges (seen once, in a fresh clone's run; which answer
+        # was late the second time was not found). Two in one exchange would be a fault, and
+        # the node would not be active.
         assert h.node._cycle.client.stats.retries in (1, 2)
         mark = len(h.joints)
         h.spin(0.2, command=2 * TAU)
