@@ -26,18 +26,17 @@ Every number in the page is printed by this command; runs go to a process pool (
 """
 
 import argparse
-from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 import csv
-import multiprocessing
 import os
 from pathlib import Path
 import sys
 import time
 from typing import Any
 
-from fmtej_sim.experiment import simulate
 from fmtej_sim.presets import LOOP_PRESETS
 from fmtej_sim.progress import enable as enable_progress
+from fmtej_sim.runs import execute
 from fmtej_sim.scenario import apply_override, load_scenario, parse, Scenario
 import numpy as np
 
@@ -100,34 +99,21 @@ def scenario_for(case: str, plant: str, loop: str, assignments: Iterable[str] = 
     return parse(scenario)
 
 
-def run_one(task: tuple[RunKey, str, Scenario]) -> tuple[RunKey, dict[str, Any]]:
-    """One run in a worker: (key, controller, scenario) -> (key, metrics)."""
-    key, controller, scenario = task
-    metrics = simulate(scenario, controller)[1]
-    return key, {k: v for k, v in metrics.items() if not isinstance(v, str)}
-
-
 def run_all(tasks: Sequence[tuple[RunKey, str, Scenario]], jobs: int,
             log: Callable[[str], object]) -> dict[RunKey, dict[str, Any]]:
-    """Run (key, controller, scenario) tasks in a pool; {key: metrics}."""
+    """
+    Run (key, controller, scenario) tasks in a pool (:func:`fmtej_sim.runs.execute`).
+
+    Return {key: metrics}; a log line every 25 runs.
+    """
     start = time.perf_counter()
-    out = {}
-    if jobs <= 1:
-        results: Iterator[tuple[RunKey, dict[str, Any]]] = map(run_one, tasks)
-        pool = None
-    else:
-        pool = multiprocessing.get_context('fork').Pool(jobs)
-        results = pool.imap_unordered(run_one, tasks, chunksize=2)
-    try:
-        for i, (key, metrics) in enumerate(results, 1):
-            out[key] = metrics
-            if i % 25 == 0 or i == len(tasks):
-                log(f'  {i}/{len(tasks)} runs ({time.perf_counter() - start:.0f} s)')
-    finally:
-        if pool is not None:
-            pool.close()
-            pool.join()
-    return out
+    finished = [0]
+
+    def done(n):
+        before, finished[0] = finished[0], finished[0] + n
+        if finished[0] // 25 > before // 25 or finished[0] == len(tasks):
+            log(f'  {finished[0]}/{len(tasks)} runs ({time.perf_counter() - start:.0f} s)')
+    return execute(tasks, jobs, chunk=2, done=done)
 
 
 def holds(metrics: Mapping[str, Any], base: Mapping[str, Any]) -> bool:

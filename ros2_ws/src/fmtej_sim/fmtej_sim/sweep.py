@@ -30,15 +30,14 @@ import csv
 import itertools
 import json
 import math
-import multiprocessing
 import os
 from pathlib import Path
 import sys
 import time
 from typing import Any
 
-from fmtej_sim.loop_study import run_one
 from fmtej_sim.progress import bar as progress_bar, enable as enable_progress
+from fmtej_sim.runs import execute
 from fmtej_sim.scenario import (apply_override, load_scenario, load_yaml, parse,
                                 ScenarioError)
 import numpy as np
@@ -154,43 +153,6 @@ def within_spec(metrics: Mapping[str, Any], error_m: float, torque_std_nm: float
     ss, std = metrics['steady_state_error_m'], metrics['torque_std_nm']
     return (math.isfinite(ss) and ss <= error_m and math.isfinite(std) and std <= torque_std_nm
             and task_kept(metrics))
-
-
-def run_chunk(tasks: Sequence[tuple[Any, str, Any]]) -> dict[Any, dict[str, Any]]:
-    """Run a chunk of (key, controller, scenario) tasks in this process; {key: metrics}."""
-    return dict(run_one(task) for task in tasks)
-
-
-def execute(tasks: Sequence[tuple[Any, str, Any]], jobs: int = 1, scheduler: Any = None,
-            chunk: int = 4, done: Callable[[int], Any] | None = None
-            ) -> dict[Any, dict[str, Any]]:
-    """
-    Run the tasks in chunks: here (one job), on a local process pool, or on Dask.
-
-    ``scheduler``: a Dask scheduler address (``tcp://HOST:8786``) or a
-    ``dask.distributed.LocalCluster``; None: local processes. ``done(n)`` is called as each
-    chunk of n tasks comes back.
-    """
-    chunks = [list(tasks[i:i + chunk]) for i in range(0, len(tasks), max(1, chunk))]
-    out: dict[Any, dict[str, Any]] = {}
-
-    def take(part):
-        out.update(part)
-        if done is not None:
-            done(len(part))
-    if scheduler is not None:
-        from distributed import as_completed, Client     # dask.distributed
-        with Client(scheduler) as client:
-            for future in as_completed(client.map(run_chunk, chunks, pure=False)):
-                take(future.result())
-    elif jobs <= 1:
-        for part in map(run_chunk, chunks):
-            take(part)
-    else:
-        with multiprocessing.get_context('fork').Pool(jobs) as pool:
-            for part in pool.imap_unordered(run_chunk, chunks):
-                take(part)
-    return out
 
 
 def write_runs(path: Path, rows: Sequence[Mapping[str, Any]], fields: Sequence[str]) -> None:

@@ -31,9 +31,10 @@ from typing import Any
 from fmtej_controller.parameters import parameter_specs
 from fmtej_controller.registry import controller_config
 from fmtej_sim.progress import enable as enable_progress
+from fmtej_sim.runs import execute
 from fmtej_sim.scenario import load_scenario, parse, ScenarioError
-from fmtej_sim.sweep import (execute, parse_vary, scenario_for, sweep_points, SweepError,
-                             task_kept, within_spec)
+from fmtej_sim.sweep import (parse_vary, scenario_for, sweep_points, SweepError, task_kept,
+                             within_spec)
 import numpy as np
 import yaml
 
@@ -58,11 +59,9 @@ def evaluate(base: Mapping[str, Any], controller: str, values: Mapping[str, floa
              ) -> list[dict[str, Any]]:
     """Return the metrics of each point with the controller's fields set to ``values``."""
     scenario = copy.deepcopy(dict(base))
-    overrides = dict((scenario.get('controller_overrides') or {}).get(controller, {}))
-    overrides.update({k: float(v) for k, v in values.items()})
-    scenario.setdefault('controller_overrides', {})
-    scenario['controller_overrides'] = dict(scenario['controller_overrides'],
-                                            **{controller: overrides})
+    own = scenario.get('controller_overrides') or {}
+    scenario['controller_overrides'] = {**own, controller: {
+        **own.get(controller, {}), **{k: float(v) for k, v in values.items()}}}
     tasks = [(k, controller, scenario_for(scenario, p)) for k, p in enumerate(points)]
     results = execute(tasks, jobs, scheduler, chunk=max(1, len(tasks) // max(1, jobs)))
     return [results[k] for k in range(len(points))]
