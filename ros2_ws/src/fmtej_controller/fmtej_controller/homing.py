@@ -27,6 +27,7 @@ import os
 from pathlib import Path
 from typing import Sequence
 
+from fmtej_controller.parameters import ros_home
 import yaml
 
 HOME_SOURCES = ('vision', 'mechanical')
@@ -60,8 +61,7 @@ def default_home_file() -> Path:
 
     ``ROS_HOME`` defaults to ``~/.ros``, as ROS 2's own logs do.
     """
-    ros_home = os.environ.get('ROS_HOME') or os.path.join(os.path.expanduser('~'), '.ros')
-    return Path(ros_home) / 'fmtej' / 'shoulder_home.yaml'
+    return ros_home() / 'fmtej' / 'shoulder_home.yaml'
 
 
 def home_offset(reference_rad: float, angle_without_offset_rad: float) -> float:

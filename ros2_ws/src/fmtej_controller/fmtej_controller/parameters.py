@@ -11,6 +11,8 @@ declaration, the default and the range come from one source.
 """
 
 import dataclasses
+import os
+from pathlib import Path
 from typing import Any, NamedTuple
 
 
@@ -30,6 +32,11 @@ class ParameterSpec(NamedTuple):
     high: float | None
     description: str     # with the unit
     read_only: bool = False
+
+
+def ros_home() -> Path:
+    """Return ``$ROS_HOME``, by default ``~/.ros`` as ROS 2 has it: where nodes keep files."""
+    return Path(os.environ.get('ROS_HOME') or os.path.join(os.path.expanduser('~'), '.ros'))
 
 
 def described(default: Any, description: str, *, unit: str = '', low: float | None = None,

@@ -21,7 +21,6 @@ CAP_PROP_EXPOSURE value; -1 leaves auto exposure), ``camera_info_file``, ``frame
 reason.
 """
 
-import os
 from pathlib import Path
 import threading
 import time
@@ -29,6 +28,7 @@ import time
 import cv2
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from fmtej_controller.node_runner import run_node
+from fmtej_controller.parameters import ros_home
 from fmtej_vision.camera_info import check_camera_info, dump_camera_info, load_camera_info
 from fmtej_vision.errors import CalibrationError
 from rcl_interfaces.msg import ParameterDescriptor
@@ -156,8 +156,7 @@ class CameraNode(Node):
         path = self.get_parameter('camera_info_file').value
         if path:
             return Path(path)
-        ros_home = os.environ.get('ROS_HOME') or os.path.join(os.path.expanduser('~'), '.ros')
-        return Path(ros_home) / 'camera_info' / f'{self.get_parameter("camera_name").value}.yaml'
+        return ros_home() / 'camera_info' / f'{self.get_parameter("camera_name").value}.yaml'
 
     def _on_set_camera_info(self, request, response):
         """Store and use a calibration (camera_calibration's commit)."""

@@ -247,11 +247,12 @@ class VisionNode(Node):
     def _publish_camera_tf(self, image):
         """Send the camera's frame once per calibration (and image frame)."""
         calibration = self._pipeline.calibration
-        key = (id(calibration), image.header.frame_id)
-        if key == self._camera_tf or calibration.camera_matrix is None \
-                or not image.header.frame_id:
+        # The calibration object itself, not its id(): a new one may reuse a freed one's id.
+        sent = self._camera_tf
+        if (sent is not None and sent[0] is calibration and sent[1] == image.header.frame_id) \
+                or calibration.camera_matrix is None or not image.header.frame_id:
             return
-        self._camera_tf = key
+        self._camera_tf = (calibration, image.header.frame_id)
         try:
             rotation, centre = camera_pose(calibration)
         except VisionError as exc:
