@@ -63,17 +63,24 @@ def declared(pkg, *tags):
     return {e.text.strip() for tag in tags for e in root.findall(tag)}
 
 
-@pytest.mark.parametrize('pkg', PACKAGES)
-def test_every_import_is_declared_for_rosdep(pkg):
-    deps = declared(pkg, 'exec_depend', 'depend')
+def _undeclared(pkg, modules, deps, skip=()):
+    """'key (where)' of each imported module whose rosdep key is not among ``deps``; a module
+    with no key known here fails at once, naming where it is imported."""
     missing = []
-    for module, where in imports(pkg).items():
-        if module == pkg or module in PIP_ONLY:
+    for module, where in modules.items():
+        if module == pkg or module in skip:
             continue
         key = ROSDEP_KEYS.get(module, module if module in ROS_PACKAGES else None)
         assert key is not None, f'{where} imports {module}: add its rosdep key to this test'
         if key not in deps:
             missing.append(f'{key} ({where})')
+    return missing
+
+
+@pytest.mark.parametrize('pkg', PACKAGES)
+def test_every_import_is_declared_for_rosdep(pkg):
+    missing = _undeclared(pkg, imports(pkg), declared(pkg, 'exec_depend', 'depend'),
+                          skip=set(PIP_ONLY))
     assert not missing, f'{pkg}/package.xml lacks <exec_depend> for: {missing}'
 
 
@@ -81,15 +88,8 @@ def test_every_import_is_declared_for_rosdep(pkg):
 def test_every_test_import_is_declared_as_a_test_dependency(pkg):
     """rosdep installs <test_depend> too: what the package's test/ files import (pytest, the
     ament linters) is declared there, so `colcon test` runs on the rig after rosdep."""
-    deps = declared(pkg, 'test_depend', 'exec_depend', 'depend')
-    missing = []
-    for module, where in imports(pkg, tests=True).items():
-        if module == pkg:
-            continue
-        key = ROSDEP_KEYS.get(module, module if module in ROS_PACKAGES else None)
-        assert key is not None, f'{where} imports {module}: add its rosdep key to this test'
-        if key not in deps:
-            missing.append(f'{key} ({where})')
+    missing = _undeclared(pkg, imports(pkg, tests=True),
+                          declared(pkg, 'test_depend', 'exec_depend', 'depend'))
     assert not missing, f'{pkg}/package.xml lacks <test_depend> for: {missing}'
 
 
