@@ -26,6 +26,8 @@
   <exec_depend>python3-numpy</exec_depend>
   <!-- scikit-fuzzy (the reference fuzzy implementation) imports scipy and networkx. -->
   <exec_depend>python3-scipy</exec_depend>
+  <!-- sympy: only fmtej-derive-dynamics and chains beyond the committed 1-3 links -->
+  <exec_depend>python3-sympy</exec_depend>
   <exec_depend>python3-networkx</exec_depend>
   <!-- The Faulhaber drive node talks to the motion controller over a serial line (pyserial). -->
   <exec_depend>python3-serial</exec_depend>

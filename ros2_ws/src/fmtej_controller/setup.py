@@ -27,6 +27,7 @@ setup(
     entry_points={
         'console_scripts': [
             'fmtej-bench-fuzzy = fmtej_controller.bench_fuzzy:main',
+            'fmtej-derive-dynamics = fmtej_controller.derive_dynamics:main',
             'controller_node = fmtej_controller.controller_node:main',
             'drive_node = fmtej_controller.drive_node:main',
             'joint_state_merger = fmtej_controller.joint_state_merger:main',

@@ -2,23 +2,21 @@
 Planar serial-chain kinematics and rigid-body dynamics for n revolute links.
 
 The arm moves in the x-y plane; joint i turns link i relative to link i-1 and the absolute angle
-of link k is ``theta_k = q_1 + ... + q_k``. Written in absolute angles, the kinetic energy of a
-planar chain has the compact form
-
-    T = 1/2 sum_ab K_ab cos(theta_a - theta_b) theta'_a theta'_b,
-
-with constants ``K_ab = sum_{k >= max(a, b)} m_k r_ka r_kb + delta_ab I_a``, where ``r_ka`` is
-``l_a`` for a link a before k and ``lc_k`` for a = k. Lagrange's equations then give the mass
-matrix ``K_ab cos(theta_a - theta_b)`` and the velocity terms ``K_ab sin(theta_a - theta_b)
-theta'_b^2`` in absolute coordinates; ``theta = T q`` with T lower-triangular ones maps them to
-the joint coordinates of eq. (1): ``H = T^T M T`` and ``C = T^T c``. Everything model-specific is
-in the constant tables K and G, built once per arm, so the per-step cost is a few float
-operations per joint pair.
+of link k is ``theta_k = q_1 + ... + q_k``. The mass matrix H(q), the velocity and gravity
+terms C(q, q'), the end-effector position and its Jacobian are derived with sympy by Lagrange's
+method from the links' geometry (:mod:`fmtej_controller.derive_dynamics`) and written as
+straight-line Python, one module per number of links, with the arm's numbers as arguments
+(``constants(p)``, computed once per arm): the per-step cost is a few float operations per
+joint pair. ``_K`` and ``_G`` below are the same model in closed form (absolute coordinates:
+``T = 1/2 sum_ab K_ab cos(theta_a - theta_b) theta'_a theta'_b``, ``K_ab = sum_{k >= max(a,
+b)} m_k r_ka r_kb + delta_ab I_a``); the energy functions use them, and the tests hold the
+derived code against them.
 
 Array conventions of the hot-path functions (names ending in ``_lists``): joint vectors are
 sequences of per-joint values, each a Python float (one arm) or a numpy array of shape (B,)
-(B arms at once, structure-of-arrays); the code generated for each arm (see
-:class:`_Symbolic`) uses only arithmetic operators and ``cos``/``sin``, so it serves both.
+(B arms at once, structure-of-arrays); the code derived for the chain
+(:mod:`fmtej_controller.derive_dynamics`) uses only arithmetic operators and ``cos``/``sin``,
+so it serves both.
 The public functions take numpy arrays with the joint axis last and
 any leading batch axes, ``q`` of shape (..., n), and return (..., n, n), (..., m, n) etc.
 
@@ -28,7 +26,10 @@ torques N m. The paper's plant is eq. (1)-(2).
 
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, replace
+import importlib
+import importlib.util
 import math
+import types
 from typing import Any, TypeAlias
 
 import numpy as np
@@ -119,8 +120,8 @@ class PlanarArm:
         G = tuple(sum(self.masses[k] * r(k, a) for k in range(a, n)) for a in range(n))
         object.__setattr__(self, '_K', K)
         object.__setattr__(self, '_G', G)
-        object.__setattr__(self, '_code_float', _Compiled(self, math.cos, math.sin))
-        object.__setattr__(self, '_code_array', _Compiled(self, np.cos, np.sin))
+        object.__setattr__(self, '_code_float', _Compiled(self, numpy_trig=False))
+        object.__setattr__(self, '_code_array', _Compiled(self, numpy_trig=True))
 
     @property
     def m(self) -> int:
@@ -149,231 +150,77 @@ def uniform_arm(lengths: Sequence[float], masses: Sequence[float],
                      active=active, task=task, gravity=gravity)
 
 
-# --- hot path: straight-line code generated per arm -----------------------------------------
+# --- hot path: straight-line code derived by sympy ---------------------------------------
 #
 # The per-step cost of a simulation is dominated by Python's per-operation overhead, not by
 # arithmetic: loops over joint pairs with list allocations cost ~10 us for n = 2, the same
-# formulas as straight-line code ~1 us. So the tables K and G are turned into source code once
-# per arm (the way sympy's lambdify does it) and compiled twice: with math.cos/sin for one arm
-# (floats) and with numpy's for a batch of arms ((B,) arrays per joint).
+# formulas as straight-line code ~1 us. fmtej_controller.derive_dynamics derives the chain's
+# dynamics with sympy and writes them as such code, a real module per number of links
+# (committed in fmtej_controller/generated for 1-3 links, derived into the cache beyond), with
+# the arm's numbers as arguments: the coefficients ``constants(p)`` are computed once per arm.
+# The same functions run on floats (one arm), on numpy arrays of shape (B,) (``cos``/``sin``
+# rebound to numpy's) and under numba (fmtej_sim.batch).
 
-def _collect(terms):
-    """Render {symbol: coefficient} (symbol '' = constant) as a Python expression."""
-    parts = []
-    for sym, coef in terms.items():
-        if coef == 0.0:
-            continue
-        parts.append(repr(coef) if sym == '' else f'{coef!r} * {sym}')
-    return ' + '.join(parts) if parts else '0.0'
-
-
-class _Symbolic:
-    """
-    Straight-line expressions of one arm's H(q), C(q, q'), kinematics and eq. (5).
-
-    Expressions read the locals ``q{i}``, ``w{i}`` (joint angle and rate); :attr:`prelude`
-    defines the intermediate locals they use (absolute angles, cosines, sines).
-    """
-
-    def __init__(self, arm):
-        n, K, G, L = arm.n, arm._K, arm._G, arm.lengths
-        self.n = n
-        self.pairs = [(a, b) for a in range(n) for b in range(a) if K[a][b] != 0.0]
-        self.angles = ['    th0 = q0'] + [f'    th{k} = th{k - 1} + q{k}' for k in range(1, n)]
-        self.trig = [f'    ct{k} = cos(th{k}); st{k} = sin(th{k})' for k in range(n)]
-        self.pair_cos = [f'    c{a}_{b} = cos(th{a} - th{b})' for a, b in self.pairs]
-        rates = ['    om0 = w0'] + [f'    om{k} = om{k - 1} + w{k}' for k in range(1, n)]
-        rates += [f'    oo{k} = om{k} * om{k}' for k in range(n)]
-        rates += [f'    s{a}_{b} = sin(th{a} - th{b})' for a, b in self.pairs]
-        if arm.gravity != 0.0:
-            rates += [f'    ct{k} = cos(th{k})' for k in range(n)]
-        self.prelude = self.angles + self.pair_cos + rates
-        self.H = {}
-        for i in range(n):
-            for j in range(n):
-                terms = {'': 0.0}
-                for a in range(i, n):
-                    for b in range(j, n):
-                        if a == b:
-                            terms[''] += K[a][a]
-                        elif K[a][b] != 0.0:
-                            sym = f'c{max(a, b)}_{min(a, b)}'
-                            terms[sym] = terms.get(sym, 0.0) + K[a][b]
-                self.H[i, j] = _collect(terms)
-        self.C = []
-        for i in range(n):
-            terms = {}
-            for a in range(i, n):
-                if arm.gravity != 0.0:
-                    terms[f'ct{a}'] = terms.get(f'ct{a}', 0.0) + arm.gravity * G[a]
-                for b in range(n):
-                    if b != a and K[a][b] != 0.0:
-                        sign = 1.0 if a > b else -1.0   # sin(th_a - th_b) = +-s_{max,min}
-                        sym = f's{max(a, b)}_{min(a, b)} * oo{b}'
-                        terms[sym] = terms.get(sym, 0.0) + sign * K[a][b]
-            self.C.append(_collect(terms))
-        self.pos = ([' + '.join(f'{L[k]!r} * ct{k}' for k in range(n)),
-                     ' + '.join(f'{L[k]!r} * st{k}' for k in range(n))])
-        self.jac = ([f'-({" + ".join(f"{L[k]!r} * st{k}" for k in range(i, n))})'
-                     for i in range(n)],
-                    [' + '.join(f'{L[k]!r} * ct{k}' for k in range(i, n)) for i in range(n)])
-
-    def accelerations(self, stuck=()):
-        """Lines setting x{i} = q''_i from locals q, w and forces u{i}, joints ``stuck`` at 0."""
-        free = [i for i in range(self.n) if i not in stuck]
-        lines = list(self.prelude)
-        if free:
-            idx = {i: r for r, i in enumerate(free)}
-            lines += [f'    a{idx[i]}_{idx[j]} = {self.H[i, j]}'
-                      for i in free for j in free if idx[j] >= idx[i]]
-            lines += [f'    b{idx[i]} = u{i} - ({self.C[i]})' for i in free]
-            lines += _solver_body(len(free), symmetric=True)
-            if stuck:
-                # The solver's outputs run over the free block: rename them to joint indices.
-                lines += [f'    y{i} = x{idx[i]}' for i in free]
-                lines += [f'    x{i} = y{i}' for i in free]
-        lines += [f'    x{i} = 0.0' for i in stuck]
-        return lines
+def chain_module(n: int, gravity: bool) -> types.ModuleType:
+    """Return the derived module of an n-link chain, with or without gravity (from its file)."""
+    key = (n, bool(gravity))
+    if key in _MODULES:
+        return _MODULES[key]
+    from fmtej_controller import derive_dynamics
+    name = derive_dynamics.module_name(n, gravity)
+    if n in derive_dynamics.COMMITTED:
+        module = importlib.import_module(f'fmtej_controller.generated.{name}')
+    else:
+        path = derive_dynamics.module_path(n, bool(gravity))
+        spec = importlib.util.spec_from_file_location(f'fmtej_{name}', path)
+        assert spec is not None and spec.loader is not None
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+    _MODULES[key] = module
+    return module
 
 
-def _generate_source(arm):
-    """Source of kinematics(q), dynamics(q, qd), task_terms(q) for one arm."""
-    sym, n = _Symbolic(arm), arm.n
-    unpack_q = [f'    q{i} = q[{i}]' for i in range(n)]
-    src = ['def kinematics(q):'] + unpack_q + sym.angles + sym.trig
-    src += [f'    x = {sym.pos[0]}', f'    y = {sym.pos[1]}']
-    src.append(f'    jx = ({", ".join(sym.jac[0])},)')
-    src.append(f'    jy = ({", ".join(sym.jac[1])},)')
-    src += ['    return x, y, jx, jy', '']
-    src += ['def dynamics(q, qd):'] + [f'    q{i} = q[{i}]; w{i} = qd[{i}]' for i in range(n)]
-    src += sym.prelude
-    src.append('    H = (' + ', '.join(sym.H[i, j] for i in range(n) for j in range(n)) + ',)')
-    src.append('    C = (' + ', '.join(sym.C) + ',)')
-    src += ['    return H, C', '']
-    # task_terms(q): task position, task Jacobian and effective Jacobian (eq. 5) in one pass.
-    src += ['def task_terms(q):'] + unpack_q + sym.angles + sym.trig + sym.pair_cos
-    rows = arm.task_rows
-    for r, row in enumerate(rows):
-        src += [f'    J{r}_{i} = {sym.jac[row][i]}' for i in range(n)]
-    act, pas = arm.active, arm.passive
-    if pas:
-        src.append(f'    hpp = ({", ".join(sym.H[i, j] for i in pas for j in pas)},)')
-        for c, j in enumerate(act):
-            col = ', '.join(sym.H[i, j] for i in pas)
-            src.append(f'    X{c} = solve{len(pas)}(hpp, ({col},))')
-    ja = [f'J{r}_{j}' + ''.join(f' - J{r}_{p} * X{c}[{k}]' for k, p in enumerate(pas))
-          for r in range(len(rows)) for c, j in enumerate(act)]
-    src.append('    x = (' + ', '.join(sym.pos[row] for row in rows) + ',)')
-    src.append('    J = (' + ', '.join(f'J{r}_{i}' for r in range(len(rows))
-                                       for i in range(n)) + ',)')
-    src.append('    ja = (' + ', '.join(ja) + ',)')
-    src += ['    return x, J, ja', '']
-    return '\n'.join(src) + '\n'
+_MODULES: dict[tuple[int, bool], types.ModuleType] = {}
 
 
-def _generate_motion(arm, stuck):
-    """
-    Source of rk4(x, drive, visc, h) and hold(x, tau) with the joints ``stuck`` held.
-
-    rk4: one Runge-Kutta step of q'' = H^-1 (drive - visc q' - C) over the free joints (the
-    stuck ones keep q' = q'' = 0). hold: the friction torque each stuck joint needs to stay at
-    rest, ``sum_j H_sj q''_j + C_s - tau_s`` (row s of eq. 1), with the free joints' q''
-    for the forces ``tau`` (friction of the free joints included by the caller).
-    """
-    sym, n = _Symbolic(arm), arm.n
-    accel = sym.accelerations(stuck)
-    src = ['def rk4(x, drive, visc, h):']
-    src += [f'    p{i} = x[{i}]; v{i} = x[{n + i}]; d{i} = drive[{i}]; b_{i} = visc[{i}]'
-            for i in range(n)]
-    src.append('    hh = 0.5 * h')
-    for stage, (scale, prev) in enumerate([(None, None), ('hh', 1), ('hh', 2), ('h', 3)], 1):
-        for i in range(n):
-            if scale is None:
-                src.append(f'    q{i} = p{i}; w{i} = v{i}')
-            else:
-                src.append(f'    q{i} = p{i} + {scale} * kq{prev}_{i}; '
-                           f'w{i} = v{i} + {scale} * kw{prev}_{i}')
-        src += [f'    u{i} = d{i} - b_{i} * w{i}' for i in range(n)]
-        src += accel
-        src += [f'    kq{stage}_{i} = w{i}; kw{stage}_{i} = x{i}' for i in range(n)]
-    src.append('    h6 = h / 6.0')
-    src.append('    return [' + ', '.join(
-        [f'p{i} + h6 * (kq1_{i} + 2.0 * (kq2_{i} + kq3_{i}) + kq4_{i})' for i in range(n)]
-        + [f'v{i} + h6 * (kw1_{i} + 2.0 * (kw2_{i} + kw3_{i}) + kw4_{i})' for i in range(n)])
-        + ']')
-    src.append('')
-    src.append('def hold(x, tau):')
-    src += [f'    q{i} = x[{i}]; w{i} = x[{n + i}]; u{i} = tau[{i}]' for i in range(n)]
-    src += accel
-    src.append('    return (' + ''.join(
-        ' + '.join([f'({sym.H[s, j]}) * x{j}' for j in range(n) if j not in stuck]
-                   + [f'({sym.C[s]})', f'-u{s}']) + ', ' for s in stuck) + ')')
-    return '\n'.join(src) + '\n'
-
-
-def _solver_body(k, symmetric=False):
-    """
-    Unrolled Gaussian elimination on locals a{i}_{j}, b{i} into x{i} (SPD, no pivoting).
-
-    With ``symmetric`` only the upper triangle a{i}_{j}, j >= i, is defined; the lower entries
-    are read from it.
-    """
-    def entry(i, j):
-        return f'a{j}_{i}' if symmetric and j < i else f'a{i}_{j}'
-
-    src = []
-    for p in range(k):
-        src.append(f'    inv{p} = 1.0 / a{p}_{p}')
-        for i in range(p + 1, k):
-            src.append(f'    f = {entry(i, p)} * inv{p}')
-            for j in range(p + 1, k):
-                if not symmetric or j >= i:
-                    src.append(f'    a{i}_{j} = a{i}_{j} - f * {entry(p, j)}')
-            src.append(f'    b{i} = b{i} - f * b{p}')
-    for p in range(k - 1, -1, -1):
-        rest = ''.join(f' - {entry(p, j)} * x{j}' for j in range(p + 1, k))
-        src.append(f'    x{p} = (b{p}{rest}) * inv{p}')
-    return src
-
-
-def _generate_solver(k):
-    """Source of solve{k}(A, b): A x = b for SPD A (flat row-major tuple), unrolled."""
-    src = [f'def solve{k}(A, b):']
-    src += [f'    a{i}_{j} = A[{i * k + j}]' for i in range(k) for j in range(k)]
-    src += [f'    b{i} = b[{i}]' for i in range(k)]
-    src += _solver_body(k)
-    src.append('    return (' + ', '.join(f'x{i}' for i in range(k)) + ',)')
-    return '\n'.join(src) + '\n'
+def chain_parameters(arm: 'PlanarArm') -> tuple[float, ...]:
+    """Return the arm's parameter tuple p of the derived module (lengths, com, masses, ...)."""
+    return arm.lengths + arm.com + arm.masses + arm.inertias + (float(arm.gravity),)
 
 
 class _Compiled:
     """
-    Generated kinematics, dynamics and linear solvers of one arm for one number type.
+    The derived functions of one arm for one number type, with the arm's coefficients.
 
-    The motion functions (RK4 step, holding torques) are generated per set of stuck joints on
-    first use: a plant with stiction on s joints needs at most 2^s variants.
+    ``k`` is the tuple of coefficients (``constants(p)``); every function takes it last.
     """
 
-    def __init__(self, arm, cos, sin):
-        self._arm = arm
-        self._globals = {'cos': cos, 'sin': sin}
-        source = _generate_source(arm) + ''.join(_generate_solver(k)
-                                                 for k in range(1, arm.n + 1))
-        exec(compile(source, '<fmtej arm>', 'exec'), self._globals)  # noqa: S102 (own source)
-        self.kinematics = self._globals['kinematics']
-        self.dynamics = self._globals['dynamics']
-        self.task_terms = self._globals['task_terms']
-        self.solvers = {k: self._globals[f'solve{k}'] for k in range(1, arm.n + 1)}
+    def __init__(self, arm, numpy_trig):
+        module = chain_module(arm.n, arm.gravity != 0.0)
+        self.module = module
+        functions = {name: getattr(module, name) for name in dir(module)
+                     if isinstance(getattr(module, name), types.FunctionType)}
+        if numpy_trig:
+            # The same code objects (tracebacks show the module's lines) with numpy's cos/sin.
+            namespace = dict(vars(module), cos=np.cos, sin=np.sin)
+            functions = {name: types.FunctionType(f.__code__, namespace, name)
+                         for name, f in functions.items()}
+        self.functions = functions
+        self.k = module.constants(chain_parameters(arm))
+        self.kinematics = functions['kinematics']
+        self.dynamics = functions['dynamics']
+        from fmtej_controller.derive_dynamics import task_terms_name
+        self.task_terms = functions[task_terms_name(arm.active, arm.task_rows)]
+        self.solvers = {k: functions[f'solve{k}'] for k in range(1, arm.n + 1)}
         self._motion = {}
 
     def motion(self, stuck):
-        """(rk4, hold) functions for the sorted tuple of stuck joints."""
+        """(rk4, hold) functions for the sorted tuple of stuck joints (hold None: none)."""
         found = self._motion.get(stuck)
         if found is None:
-            namespace = dict(self._globals)
-            code = compile(_generate_motion(self._arm, stuck), '<fmtej motion>', 'exec')
-            exec(code, namespace)  # noqa: S102 (own generated source)
-            found = self._motion[stuck] = (namespace['rk4'], namespace['hold'])
+            mask = sum(1 << j for j in stuck)
+            found = self._motion[stuck] = (self.functions[f'rk4_{mask}'],
+                                           self.functions.get(f'hold_{mask}'))
         return found
 
 
@@ -410,13 +257,15 @@ def kinematics_lists(arm: PlanarArm, q: Sequence[JointValue]
                      ) -> tuple[JointValue, JointValue, tuple[JointValue, ...],
                                 tuple[JointValue, ...]]:
     """Hot path: (x, y, dx/dq, dy/dq) of the end-effector for per-joint values q, eq. (3)."""
-    return _compiled(arm, q[0]).kinematics(q)
+    c = _compiled(arm, q[0])
+    return c.kinematics(q, c.k)
 
 
 def dynamics_lists(arm: PlanarArm, q: Sequence[JointValue], qd: Sequence[JointValue]
                    ) -> tuple[tuple[JointValue, ...], tuple[JointValue, ...]]:
     """Hot path: (H flat row-major n*n, C n) of eq. (1) for per-joint values q, q'."""
-    return _compiled(arm, q[0]).dynamics(q, qd)
+    c = _compiled(arm, q[0])
+    return c.dynamics(q, qd, c.k)
 
 
 def rk4_lists(arm: PlanarArm, x: Sequence[JointValue], drive: Sequence[JointValue],
@@ -429,7 +278,8 @@ def rk4_lists(arm: PlanarArm, x: Sequence[JointValue], drive: Sequence[JointValu
         viscous: per-joint viscous coefficients (N m s/rad); stuck: sorted tuple of joints held
         at rest (their q' must be 0). Returns the new state list.
     """
-    return _compiled(arm, x[0]).motion(stuck)[0](x, drive, viscous, h)
+    c = _compiled(arm, x[0])
+    return list(c.motion(stuck)[0](x, drive, viscous, h, c.k))
 
 
 def holding_torques_lists(arm: PlanarArm, x: Sequence[JointValue], tau: Sequence[JointValue],
@@ -440,7 +290,8 @@ def holding_torques_lists(arm: PlanarArm, x: Sequence[JointValue], tau: Sequence
     Row s of eq. (1) with q''_s = 0: ``sum_j H_sj q''_j + C_s - tau_s``, where the free
     joints accelerate under the joint forces ``tau`` (n values, their friction included).
     """
-    return _compiled(arm, x[0]).motion(stuck)[1](x, tau)
+    c = _compiled(arm, x[0])
+    return c.motion(stuck)[1](x, tau, c.k)
 
 
 def task_terms_lists(arm: PlanarArm, q: Sequence[JointValue]
@@ -449,11 +300,13 @@ def task_terms_lists(arm: PlanarArm, q: Sequence[JointValue]
     """
     Hot path: (x task m, J flat m*n row-major, Ja~ flat m*a row-major) at joint angles q.
 
-    Ja~ is the model-based effective Jacobian of eq. (5), generated per arm by
-    :func:`_generate_source`; :func:`fmtej_controller.effective.effective_terms_lists` is the
-    plain reference it is tested against.
+    Ja~ is the model-based effective Jacobian of eq. (5), derived with sympy
+    (:mod:`fmtej_controller.derive_dynamics`);
+    :func:`fmtej_controller.effective.effective_terms_lists` is the plain reference it is
+    tested against.
     """
-    return _compiled(arm, q[0]).task_terms(q)
+    c = _compiled(arm, q[0])
+    return c.task_terms(q, c.k)
 
 
 def solve_lists(arm: PlanarArm, A: Sequence[JointValue], b: Sequence[JointValue]
