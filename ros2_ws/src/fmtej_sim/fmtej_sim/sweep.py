@@ -6,21 +6,22 @@ Each ``--vary FIELD=VALUES`` names a scenario field as ``--set`` does (``plant.c
 (``[0.02,0.05,0.1]``) or ``lo:hi:n`` (n points from lo to hi). Without ``--samples`` the runs
 are the grid of every combination; with ``--samples N --seed S`` they are N points of a Latin
 hypercube, reproducible from S: over lo..hi of a ``lo:hi:n`` field, over the choices of a
-list. Every run is one offline closed loop (:func:`fmtej_sim.experiment.simulate`, the scalar
-reference path) of each ``--controllers`` name. The runs go in chunks of ``--chunk`` to
-``--jobs`` local processes, or with ``--scheduler tcp://HOST:8786`` to a Dask cluster
-(``dask.distributed``; docs/performance.md): the same chunks, the same results.
+list. Every run is one offline closed loop of each ``--controllers`` name: compiled
+(:mod:`fmtej_sim.batch`, ``--engine compiled``, the default) where the compiled loop covers
+it, else (and with ``--engine python``) the Python reference path
+(:func:`fmtej_sim.experiment.simulate`); the two give the same metrics to rounding. The runs
+go in chunks of ``--chunk`` to ``--jobs`` local processes, or with ``--scheduler
+tcp://HOST:8786`` to a Dask cluster (``dask.distributed``; docs/performance.md): the same
+chunks, the same results.
 
-Writes ``OUT/runs.csv`` (one row per run: the run number, the controller, each varied value,
-then every metric of metrics.json), ``OUT/summary.md`` (the robustness score of each
+Writes ``OUT/runs.csv`` and ``OUT/runs.parquet`` (the same table: one row per run, the run
+number, the controller, each varied value, then every metric of metrics.json),
+``OUT/summary.md`` (the robustness score of each
 controller: the fraction of its runs inside the spec, in the style of the double_pendulum
 benchmark's robustness score) and plots: a heat map of the steady-state error over two varied
 fields, or a robustness curve over one. The spec (``--spec-error-mm``, ``--spec-torque-std``)
 and the rule: steady-state error and torque std after the transient within their bounds, and
 the task never lost at a singular effective Jacobian (no step with |det Ja~| below ja_min).
-
-Not (yet) here, of issue #16: the batched simulator, Parquet output and the tuner; each run
-costs one scalar closed loop.
 """
 
 import argparse
@@ -37,7 +38,7 @@ import time
 from typing import Any
 
 from fmtej_sim.progress import bar as progress_bar, enable as enable_progress
-from fmtej_sim.runs import execute
+from fmtej_sim.runs import ENGINES, execute
 from fmtej_sim.scenario import (apply_override, load_scenario, load_yaml, parse,
                                 ScenarioError)
 import numpy as np
@@ -155,19 +156,44 @@ def within_spec(metrics: Mapping[str, Any], error_m: float, torque_std_nm: float
             and task_kept(metrics))
 
 
-def write_runs(path: Path, rows: Sequence[Mapping[str, Any]], fields: Sequence[str]) -> None:
-    """Write runs.csv: run, controller, the varied fields, then the metrics (sorted)."""
+def runs_table(rows: Sequence[Mapping[str, Any]], fields: Sequence[str]
+               ) -> tuple[list[str], list[list[Any]]]:
+    """
+    Return the runs table: the header and one row per run.
+
+    Run, controller, the varied fields (a value that is not a number as JSON), the metrics
+    (sorted; None where a run has none), within_spec (0 or 1).
+    """
     metric_keys = sorted({k for r in rows for k in r['metrics']})
+    header = ['run', 'controller', *fields, *metric_keys, 'within_spec']
+    table = [[r['run'], r['controller'],
+              *[json.dumps(r['point'][f]) if not isinstance(r['point'][f], (int, float))
+                else r['point'][f] for f in fields],
+              *[r['metrics'].get(k) for k in metric_keys], int(r['within_spec'])]
+             for r in rows]
+    return header, table
+
+
+def write_runs(path: Path, rows: Sequence[Mapping[str, Any]], fields: Sequence[str]) -> None:
+    """Write runs.csv (None as an empty cell) and, beside it, runs.parquet."""
+    header, table = runs_table(rows, fields)
     with open(path, 'w', newline='') as handle:
         writer = csv.writer(handle)
-        writer.writerow(['run', 'controller', *fields, *metric_keys, 'within_spec'])
-        for r in rows:
-            writer.writerow([r['run'], r['controller'],
-                             *[json.dumps(r['point'][f]) if not isinstance(
-                                 r['point'][f], (int, float)) else r['point'][f]
-                               for f in fields],
-                             *[r['metrics'].get(k, '') for k in metric_keys],
-                             int(r['within_spec'])])
+        writer.writerow(header)
+        writer.writerows([['' if v is None else v for v in row] for row in table])
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+    columns = {}
+    for c, name in enumerate(header):
+        values = [row[c] for row in table]
+        if all(isinstance(v, str) for v in values):
+            columns[name] = pa.array(values, pa.string())
+        elif all(isinstance(v, int) and not isinstance(v, bool) for v in values):
+            columns[name] = pa.array(values, pa.int64())
+        else:
+            columns[name] = pa.array([None if v is None else float(v) for v in values],
+                                     pa.float64())
+    pq.write_table(pa.table(columns), path.with_suffix('.parquet'))
 
 
 def plot_axis(rows: Sequence[Mapping[str, Any]], field: str) -> tuple[str, list[float]] | None:
@@ -231,7 +257,7 @@ def _plots(out: Path, rows: Sequence[Mapping[str, Any]], fields: Sequence[str],
 def run_sweep(base: Mapping[str, Any], controllers: Sequence[str], points: Sequence[Point],
               out: Path, jobs: int = 1, error_m: float = 1e-3, torque_std_nm: float = 0.05,
               plots: bool = True, log: Callable[[str], object] = print, scheduler: Any = None,
-              chunk: int = 4) -> list[dict[str, Any]]:
+              chunk: int = 16, engine: str = 'compiled') -> list[dict[str, Any]]:
     """
     Run every point with every controller; write runs.csv, summary.md and plots.
 
@@ -250,7 +276,7 @@ def run_sweep(base: Mapping[str, Any], controllers: Sequence[str], points: Seque
     duration = float(base['duration'])
     with progress_bar(len(tasks) * duration, 'fmtej-sweep') as tick:
         results = execute(tasks, jobs, scheduler, chunk,
-                          None if tick is None else lambda n: tick(n * duration))
+                          None if tick is None else lambda n: tick(n * duration), engine)
     wall = time.perf_counter() - start
     rows: list[dict[str, Any]] = []
     for k, point in enumerate(points):
@@ -263,7 +289,7 @@ def run_sweep(base: Mapping[str, Any], controllers: Sequence[str], points: Seque
     made = _plots(out, rows, fields, controllers) if plots else []
     lines = [f'# fmtej-sweep: {base.get("name", "scenario")}', '',
              f'{len(points)} points of {", ".join(fields)}; {len(tasks)} closed loops of '
-             f'{duration:g} s in {wall:.1f} s of wall time on {where}.', '',
+             f'{duration:g} s in {wall:.1f} s of wall time on {where} (engine: {engine}).', '',
              f'Spec: steady-state error <= {error_m * 1e3:g} mm, torque std after the '
              f'transient <= {torque_std_nm:g} N m, the task never lost at a singular Ja~ '
              '(no step with |det Ja~| below ja_min).', '',
@@ -303,7 +329,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help='local worker processes (without --scheduler)')
     parser.add_argument('--scheduler', metavar='tcp://HOST:8786',
                         help='a Dask scheduler to send the chunks to instead')
-    parser.add_argument('--chunk', type=int, default=4, help='runs per task')
+    parser.add_argument('--chunk', type=int, default=16, help='runs per task')
+    parser.add_argument('--engine', choices=ENGINES, default='compiled',
+                        help='compiled (where it covers the run) or python, the reference')
     parser.add_argument('--spec-error-mm', type=float, default=1.0)
     parser.add_argument('--spec-torque-std', type=float, default=0.05, help='N m')
     parser.add_argument('--no-plots', action='store_true')
@@ -324,7 +352,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         parse(base)
         run_sweep(base, controllers, points, Path(args.out), args.jobs,
                   args.spec_error_mm * 1e-3, args.spec_torque_std, not args.no_plots,
-                  scheduler=args.scheduler, chunk=args.chunk)
+                  scheduler=args.scheduler, chunk=args.chunk, engine=args.engine)
     except (SweepError, ScenarioError) as exc:
         print(f'fmtej-sweep: {exc}', file=sys.stderr)
         return 2
