@@ -34,12 +34,13 @@ RUN apt-get update \
     && rm -rf /var/lib/apt/lists/*
 
 # No rosdep key for scikit-fuzzy, nor one tests/test_packaging.py knows of for distributed
-# (dask's, for fmtej-sweep --scheduler; it pins its dask) and cmaes (fmtej-tune): pip, with
+# (dask's, for fmtej-sweep --scheduler; it pins its dask), cmaes (fmtej-tune), numba (the
+# compiled closed loop, fmtej_sim.batch) and pyarrow (fmtej-sweep's runs.parquet): pip, with
 # the same pins as requirements.txt. scikit-fuzzy declares no dependencies of its own (scipy
 # and networkx come from rosdep above); distributed brings its own from PyPI (dask, tornado,
-# msgpack, ...), cmaes needs numpy only.
+# msgpack, ...), cmaes needs numpy only, numba brings llvmlite.
 RUN pip3 install --no-cache-dir --break-system-packages scikit-fuzzy==0.5.0 \
-    distributed==2026.8.0 cmaes==0.13.1
+    distributed==2026.8.0 cmaes==0.13.1 numba==0.68.1 pyarrow==26.0.1
 
 RUN source "/opt/ros/$ROS_DISTRO/setup.bash" \
     && colcon build --base-paths src --event-handlers console_direct+

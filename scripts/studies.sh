@@ -109,17 +109,19 @@ exec bash scripts/isolate.sh bash -c '
   fi
   if [ "$which" = all ] || [ "$which" = performance ]; then
     echo "== fmtej-bench-sim --repeat 3"
-    fmtej_run fmtej_sim fmtej-bench-sim --repeat 3 | tail -n 3
-    echo "== fmtej-sweep (docs/sweep)"
+    fmtej_run fmtej_sim fmtej-bench-sim --repeat 3
+    echo "== fmtej-sweep (docs/sweep): 1000 variations x 2 controllers"
     rm -rf docs/sweep
+    coulomb="[$(python3 -c "print(','.join(f'[{0.06 * i / 19:.4f},0.0]' for i in range(20)))")]"
     fmtej_run fmtej_sim fmtej-sweep --scenario case2 --controllers fmtej_rig,fmtej \
-      --vary "plant.coulomb=[[0.0,0.0],[0.015,0.0],[0.03,0.0],[0.045,0.0],[0.06,0.0]]" \
-      --vary plant.elbow_latency_s=0:0.1:6 --duration 30 --out docs/sweep
+      --vary "plant.coulomb=$coulomb" --vary plant.elbow_latency_s=0:0.1:50 --duration 30 \
+      --out docs/sweep
     echo "== fmtej-tune (docs/tune)"
     rm -rf docs/tune
     fmtej_run fmtej_sim fmtej-tune --scenario case2 --controller fmtej_rig \
       --vary plant.elbow_latency_s=0:0.1:6 --vary plant.actuation_delay_s=0:0.004:5 \
-      --train 6 --held-out 16 --generations 6 --population 8 --duration 15 --out docs/tune
+      --vary "plant.coulomb=[[0.0,0.0],[0.03,0.0],[0.06,0.0]]" \
+      --train 16 --held-out 64 --generations 12 --population 12 --duration 30 --out docs/tune
   fi
   if [ "$which" = all ] || [ "$which" = damping ]; then
     for b in 0.0 0.005 0.02; do

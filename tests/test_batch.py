@@ -44,7 +44,8 @@ def random_variation(rng):
     maybe('substeps', int(rng.integers(1, 3)))
     maybe('event_splits', int(rng.integers(0, 5)))
     if 'loop' not in plant:
-        ranges = {'shoulder_rate_hz': [0.0, 100.0, 250.0, 333.0], 'elbow_rate_hz': [0.0, 30.0, 60.0]}
+        ranges = {'shoulder_rate_hz': [0.0, 100.0, 250.0, 333.0],
+                  'elbow_rate_hz': [0.0, 30.0, 60.0]}
         for key, high in zip(TIMING, (None, 0.005, 0.002, None, 0.1, 0.01, 0.004, 0.001)):
             maybe(key, float(rng.choice(ranges[key])) if high is None
                   else float(rng.uniform(0, high)))
@@ -87,7 +88,8 @@ def assert_same_metrics(compiled, reference):
             continue
         other = compiled[key]
         if value is None or other is None or (isinstance(value, float) and math.isnan(value)):
-            assert (value is None and other is None) or (math.isnan(value) and math.isnan(other)), key
+            assert ((value is None and other is None)
+                    or (math.isnan(value) and math.isnan(other))), key
             continue
         assert other == pytest.approx(value, rel=1e-9, abs=1e-300), key
         checked += 1
@@ -117,7 +119,8 @@ def test_the_rig_case_through_the_compiled_loop_is_the_python_one_to_the_last_di
         assert left == []
         for key, value in reference.items():
             if key not in ('wall_time_s', 'real_time_factor'):
-                assert done[name][key] == value or (value != value and done[name][key] != done[name][key]), key
+                other = done[name][key]
+                assert other == value or (value != value and other != other), key
         # Physical sanity of what was compared: the rig's variant holds the point quietly.
         if name == 'fmtej_rig':
             assert reference['steady_state_error_m'] < 1e-3

@@ -26,9 +26,11 @@ ROSDEP_KEYS = {'numpy': 'python3-numpy', 'yaml': 'python3-yaml', 'tqdm': 'python
                'cv2': 'python3-opencv',
                'serial': 'python3-serial', 'matplotlib': 'python3-matplotlib',
                'scipy': 'python3-scipy', 'networkx': 'python3-networkx',
-               'rosbags': 'python3-rosbags-pip', 'pytest': 'python3-pytest'}
+               'rosbags': 'python3-rosbags-pip', 'pytest': 'python3-pytest',
+               'sympy': 'python3-sympy'}
 # No rosdep key: pip in docker/Dockerfile (module -> PyPI name).
-PIP_ONLY = {'skfuzzy': 'scikit-fuzzy', 'distributed': 'distributed', 'cmaes': 'cmaes'}
+PIP_ONLY = {'skfuzzy': 'scikit-fuzzy', 'distributed': 'distributed', 'cmaes': 'cmaes',
+            'numba': 'numba', 'pyarrow': 'pyarrow'}
 # ROS packages (rosdep key = package name) the code may import.
 ROS_PACKAGES = {'rclpy', 'std_msgs', 'sensor_msgs', 'geometry_msgs', 'diagnostic_msgs',
                 'std_srvs', 'lifecycle_msgs', 'rcl_interfaces', 'rosgraph_msgs',

@@ -31,7 +31,7 @@ import math
 import time
 from typing import Any
 
-from fmtej_controller.arm import chain_parameters, chain_module
+from fmtej_controller.arm import chain_module, chain_parameters
 from fmtej_controller.fuzzy import FuzzyGainTuner
 from fmtej_controller.laws import LawConfig, low_pass_coefficient
 from fmtej_controller.sampling import at_stamp_resolution
@@ -55,6 +55,53 @@ _I = ('substeps splits sticky steps acts integrates memory fuzzy applied options
       'observer row').split()
 F = {name: i for i, name in enumerate(_F)}
 IX = {name: i for i, name in enumerate(_I)}
+# The indices the compiled code reads (numba takes module-level ints as constants).
+F_ACT_DELAY = F['act_delay']
+F_ALPHA_CMD = F['alpha_cmd']
+F_ALPHA_DDE = F['alpha_dde']
+F_CFG_DT = F['cfg_dt']
+F_DDE_HZ = F['dde_hz']
+F_DE_MAX = F['de_max']
+F_E_MAX = F['e_max']
+F_FILTER_HZ = F['filter_hz']
+F_FIXED_KI = F['fixed_ki']
+F_FZ = F['fz_L']
+F_HORIZON = F['horizon']
+F_JA_MIN = F['ja_min']
+F_KD = F['kd']
+F_KI = F['ki']
+F_KP = F['kp']
+F_LIMIT = F['limit']
+F_MEM_LIMIT = F['mem_limit']
+F_MEM_TIME = F['mem_time']
+F_OBS_APOS = F['obs_apos']
+F_OBS_ARATE = F['obs_arate']
+F_OBS_DIST = F['obs_dist']
+F_OBS_DLIM = F['obs_dlim']
+F_OBS_GAP = F['obs_gap']
+F_OBS_PDAMP = F['obs_pdamp']
+F_OBS_PPOS = F['obs_ppos']
+F_OBS_PRATE = F['obs_prate']
+F_OBS_STEP = F['obs_step']
+F_PERIOD = F['period']
+F_Q0 = F['q0']
+F_REST_E = F['rest_e']
+F_REST_HYST = F['rest_hyst']
+F_REST_LEAK = F['rest_leak']
+F_REST_R = F['rest_r']
+F_SH_LAT = F['sh_latency']
+F_SH_PERIOD = F['sh_period']
+IX_ACTS = IX['acts']
+IX_APPLIED = IX['applied']
+IX_EXACT = IX['exact']
+IX_FUZZY = IX['fuzzy']
+IX_GAINED = IX['gained']
+IX_INTEGRATES = IX['integrates']
+IX_MEMORY = IX['memory']
+IX_OBSERVER = IX['observer']
+IX_OPTIONS = IX['options']
+IX_ROW = IX['row']
+IX_STEPS = IX['steps']
 
 
 def unsupported(scenario: Any, name: str) -> str | None:
@@ -66,7 +113,7 @@ def unsupported(scenario: Any, name: str) -> str | None:
     if not isinstance(config, LawConfig):
         return f'{name} is not a transpose law (the compiled loop has only those)'
     if config.jacobian != 'model':
-        return "the compiled loop has only jacobian: model"
+        return 'the compiled loop has only jacobian: model'
     if config.dt != scenario.control_period:
         return 'the law period differs from the control period'
     return None
@@ -159,7 +206,7 @@ def _streams(scenario):
 
 @lru_cache(maxsize=None)
 def _reference(trajectory, period, steps, horizon):
-    """Reference x_d, x_d', x_d'' at each tick and at each tick + horizon, as the runner asks."""
+    """Return x_d, x_d', x_d'' at each tick and at each tick + horizon, as the runner asks."""
     ticks = np.array([at_stamp_resolution(k * period) for k in range(steps)])
     now = np.array([at_stamp_resolution(float(t)) for t in ticks])
     table = np.empty((steps, 6))
@@ -792,7 +839,6 @@ def _kernel(gravity):
         pq = np.empty(PENDING)
         pqd = np.empty(PENDING)
         observer = ip[IX_OBSERVER] != 0
-        horizon = fp[F_HORIZON] if observer else 0.0
         have_out = False
         out_tau, out_det, out_deg = 0.0, nan, False
         law_steps = 0
@@ -938,22 +984,6 @@ def _kernel(gravity):
     return run
 
 
-_globals = {f'F_{name.upper()}': i for name, i in F.items()}
-_globals.update({
-    'F_OBS_STEP': F['obs_step'], 'F_OBS_PDAMP': F['obs_pdamp'], 'F_OBS_APOS': F['obs_apos'],
-    'F_OBS_ARATE': F['obs_arate'], 'F_OBS_DIST': F['obs_dist'], 'F_OBS_DLIM': F['obs_dlim'],
-    'F_OBS_PPOS': F['obs_ppos'], 'F_OBS_PRATE': F['obs_prate'], 'F_OBS_GAP': F['obs_gap'],
-    'F_HORIZON': F['horizon'], 'F_FZ': F['fz_L'], 'F_JA_MIN': F['ja_min'],
-    'F_CFG_DT': F['cfg_dt'], 'F_ALPHA_CMD': F['alpha_cmd'], 'F_ALPHA_DDE': F['alpha_dde'],
-    'F_FILTER_HZ': F['filter_hz'], 'F_DDE_HZ': F['dde_hz'], 'F_KP': F['kp'], 'F_KD': F['kd'],
-    'F_KI': F['ki'], 'F_FIXED_KI': F['fixed_ki'], 'F_REST_E': F['rest_e'],
-    'F_REST_R': F['rest_r'], 'F_REST_HYST': F['rest_hyst'], 'F_REST_LEAK': F['rest_leak'],
-    'F_E_MAX': F['e_max'], 'F_DE_MAX': F['de_max'], 'F_MEM_LIMIT': F['mem_limit'],
-    'F_MEM_TIME': F['mem_time'], 'F_LIMIT': F['limit'], 'F_SH_LAT': F['sh_latency'],
-    'F_SH_PERIOD': F['sh_period'], 'F_ACT_DELAY': F['act_delay'], 'F_PERIOD': F['period'],
-    'F_Q0': F['q0']})
-_globals.update({f'IX_{name.upper()}': i for name, i in IX.items()})
-globals().update(_globals)
 assert F['q0'] + 3 == F['qd1'] and F['sh_latency'] + 3 == F['el_latency']
 assert F['act_delay'] + 1 == F['act_jitter'] and F['fz_L'] + 9 == F['spread']
 assert F['sh_period'] + 3 == F['el_period']

@@ -25,6 +25,8 @@ import subprocess
 import sys
 import tempfile
 import time
+from typing import Any
+from unittest import mock
 
 from fmtej_controller import laws
 from fmtej_controller.arm import chain_module, chain_parameters
@@ -114,7 +116,8 @@ def _numba_costs(arm, x, drive, visc, calls):
     return out
 
 
-def dynamics_table(params, controller, q, qd, ref, calls=20000):
+def dynamics_table(params: Any, controller: Any, q: list[float], qd: list[float], ref: Any,
+                   calls: int = 20000) -> list[str]:
     """Return the lines of the per-call cost table (us)."""
     arm = params.arm
     x = list(q) + list(qd)
@@ -139,14 +142,12 @@ def dynamics_table(params, controller, q, qd, ref, calls=20000):
             'task': _per_call_us(lambda: legacy.task_terms_lists(old_arm, q), calls),
         }
         # The same controller on the generator's task terms and dynamics.
-        saved = laws.task_terms_lists, laws.dynamics_lists
-        try:
-            laws.task_terms_lists = lambda _, qq: legacy.task_terms_lists(old_arm, qq)
-            laws.dynamics_lists = lambda _, qq, ww: legacy.dynamics_lists(old_arm, qq, ww)
+        with mock.patch.object(laws, 'task_terms_lists',
+                               lambda _, qq: legacy.task_terms_lists(old_arm, qq)), \
+                mock.patch.object(laws, 'dynamics_lists',
+                                  lambda _, qq, ww: legacy.dynamics_lists(old_arm, qq, ww)):
             old['controller'] = _per_call_us(lambda: controller.compute(q, qd, ref),
                                              calls // 4)
-        finally:
-            laws.task_terms_lists, laws.dynamics_lists = saved
     names = {'dynamics': 'H(q), C(q, qd) of eq. (1)', 'rk4': 'one RK4 step of the plant',
              'task': 'task terms x, J, Ja~ of eq. (3)-(5)', 'controller': 'controller step'}
     head = f'generator ({GENERATOR_REV})' if old else 'generator (no git history here)'
@@ -232,8 +233,8 @@ def main(argv: list[str] | None = None) -> int:
         aggregate = args.batch * duration / wall
         ss = np.array([results[s]['steady_state_error_m'] for s in range(args.batch)]) * 1e3
         print(f'batch: {args.batch} variations (seeds 0..{args.batch - 1}) of {duration:g} s on '
-              f'{args.jobs} processes in {wall:.1f} s (steady-state error median {np.median(ss):.3f}'
-              f' mm, worst {np.max(ss):.3f} mm)')
+              f'{args.jobs} processes in {wall:.1f} s (steady-state error median '
+              f'{np.median(ss):.3f} mm, worst {np.max(ss):.3f} mm)')
         print(f'aggregate real-time factor: {aggregate:.0f}  ({aggregate / factor:.0f} times one '
               f'python loop; target >= 2000: {"met" if aggregate >= 2000 else "NOT met"})')
     plant = Plant(params, scenario.q0, scenario.qd0)
