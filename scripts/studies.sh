@@ -112,7 +112,8 @@ exec bash scripts/isolate.sh bash -c '
     fmtej_run fmtej_sim fmtej-bench-sim --repeat 3
     echo "== fmtej-sweep (docs/sweep): 1000 variations x 2 controllers"
     rm -rf docs/sweep
-    coulomb="[$(python3 -c "print(','.join(f'[{0.06 * i / 19:.4f},0.0]' for i in range(20)))")]"
+    # 20 shoulder Coulomb frictions, 0 to 0.06 N m (the static friction of the rig bounds it)
+    coulomb="[[0.0000,0.0],[0.0032,0.0],[0.0063,0.0],[0.0095,0.0],[0.0126,0.0],[0.0158,0.0],[0.0189,0.0],[0.0221,0.0],[0.0253,0.0],[0.0284,0.0],[0.0316,0.0],[0.0347,0.0],[0.0379,0.0],[0.0411,0.0],[0.0442,0.0],[0.0474,0.0],[0.0505,0.0],[0.0537,0.0],[0.0568,0.0],[0.0600,0.0]]"
     fmtej_run fmtej_sim fmtej-sweep --scenario case2 --controllers fmtej_rig,fmtej \
       --vary "plant.coulomb=$coulomb" --vary plant.elbow_latency_s=0:0.1:50 --duration 30 \
       --out docs/sweep
