@@ -48,8 +48,9 @@ def test_a_field_the_scenario_does_not_take_is_refused_by_name(tmp_path, capsys)
 
 
 def test_a_sweep_over_four_points_reproduces_the_four_experiments(tmp_path):
-    """Issue #16's check: the sweep's rows are the individual fmtej-experiment runs' metrics,
-    to the last digit (the same scalar closed loop), and the summary scores them."""
+    """Issue #16's check: the sweep's rows (the compiled loop, fmtej_sim.batch) are the
+    individual fmtej-experiment runs' metrics (the Python loop) to the last digit, runs.parquet
+    holds the same table as runs.csv, and the summary scores them."""
     out = tmp_path / 'sweep'
     assert sweep.main(['--scenario', 'case2', '--controllers', 'fmtej_rig',
                        '--vary', 'plant.elbow_latency_s=[0.0, 0.03]', '--vary', 'seed=[0, 3]',
@@ -57,6 +58,17 @@ def test_a_sweep_over_four_points_reproduces_the_four_experiments(tmp_path):
     with open(out / 'runs.csv') as handle:
         rows = list(csv.DictReader(handle))
     assert len(rows) == 4
+    import pyarrow.parquet as pq
+    table = pq.read_table(out / 'runs.parquet').to_pylist()
+    assert [str(r['run']) for r in table] == [r['run'] for r in rows]
+    for mine, theirs in zip(table, rows):
+        assert set(mine) == set(theirs)
+        for key, value in mine.items():
+            if isinstance(value, float):
+                assert value == float(theirs[key]) or (math.isnan(value) and theirs[key] == 'nan')
+            else:
+                assert str('' if value is None else value) == theirs[key], key
+    assert 'engine: compiled' in (out / 'summary.md').read_text()
     for row in rows:
         folder = tmp_path / f'exp{row["run"]}'
         assert experiment_main(['--scenario', 'case2', '--controller', 'fmtej_rig',
@@ -126,7 +138,8 @@ def test_the_tuner_writes_a_parameter_file_and_judges_on_held_out_variations(
     params = yaml.safe_load((out / 'tuned.yaml').read_text())['fmtej_controller'][
         'ros__parameters']
     names = {s.name for s in parameter_specs(controller_config('fmtej_rig'))}
-    assert set(params) - {'controller'} <= names and {'kp', 'e_max_m'} <= set(params)
+    assert set(params) - {'controller'} <= names
+    assert {'kp', 'e_max_m', 'fuzzy_L_m', 'fuzzy_L2_accel_mps2'} <= set(params)
     # Within the search box around the starting values.
     start = controller_config('fmtej_rig')
     assert math.exp(-tune.SPAN) - 1e-9 <= params['kp'] / start.kp <= math.exp(tune.SPAN) + 1e-9
@@ -144,6 +157,14 @@ def test_the_tuner_writes_a_parameter_file_and_judges_on_held_out_variations(
         config = node._controller.config
         assert (config.kp, config.kd, config.ki, config.e_max, config.de_max) == (
             params['kp'], params['kd'], params['ki'], params['e_max_m'], params['de_max_mps'])
+        fz = config.fuzzy
+        assert (fz.L, fz.L1_rate, fz.L2_rate, fz.L1_accel, fz.L2_accel) == tuple(
+            params[f'fuzzy_{n}'] for n in ('L_m', 'L1_rate_mps', 'L2_rate_mps',
+                                           'L1_accel_mps2', 'L2_accel_mps2'))
+        # A live change to an inner breakpoint beyond its outer one is refused by name.
+        result = node.set_parameters([Parameter('fuzzy_L1_rate_mps', value=1.0)])[0]
+        assert not result.successful and 'L1_rate' in result.reason
+        assert node._controller.config.fuzzy == fz
     finally:
         node.destroy_node()
         rclpy.try_shutdown(context=context)
@@ -152,6 +173,8 @@ def test_the_tuner_writes_a_parameter_file_and_judges_on_held_out_variations(
     assert costs == sorted(costs, reverse=True)
     assert tune.main(['--duration', '4']) == 2
     assert '--vary' in capsys.readouterr().err
+    assert tune.main(['--vary', 'seed=[0,1]', '--fields', 'kp,memory_time_s']) == 2
+    assert "'memory_time_s' is not a node parameter" in capsys.readouterr().err
 
 
 def test_a_per_joint_field_is_plotted_by_the_component_that_varies():

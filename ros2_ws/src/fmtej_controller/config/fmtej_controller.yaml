@@ -13,7 +13,9 @@
 # docs/control-laws.md), the arm model is the rig's URDF (fmtej_controller.rig), and the
 # drive's motor is fmtej_controller.faulhaber.MotorModel. Set any of them here to override:
 #   kp, kd, ki (task-space gains: N/m, N s/m, N/(m s)), e_max_m, de_max_mps, torque_limit_nm,
-#   ja_min_m, filter_cutoff_hz, link_lengths_m, link_com_m, link_masses_kg, link_inertias_kgm2
+#   ja_min_m, fuzzy_L_m, fuzzy_L1_rate_mps, fuzzy_L2_rate_mps, fuzzy_L1_accel_mps2,
+#   fuzzy_L2_accel_mps2 (the fuzzy sets' breakpoints, reading 'b' by default),
+#   filter_cutoff_hz, link_lengths_m, link_com_m, link_masses_kg, link_inertias_kgm2
 # (`ros2 param describe` lists every parameter with its unit and range).
 fmtej_controller:
   ros__parameters:

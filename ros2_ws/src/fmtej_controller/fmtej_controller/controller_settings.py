@@ -14,8 +14,9 @@ from dataclasses import dataclass, replace
 import math
 from typing import Any, Mapping, Optional, Sequence
 
+from fmtej_controller.fuzzy import FuzzyConfigError
 from fmtej_controller.laws import ControlConfigError, INTERNAL_NAMES
-from fmtej_controller.parameters import described
+from fmtej_controller.parameters import described, nested_fields
 from fmtej_controller.registry import controller_config, CONTROLLER_NAMES
 from fmtej_controller.rig import rig_shoulder_limits
 from fmtej_controller.trajectories import PAPER_TRAJECTORIES
@@ -138,8 +139,15 @@ def law_config(controller: str, period: float, fields: Mapping[str, Any],
     own horizon. Raises :class:`fmtej_controller.laws.ControlConfigError` for settings that cannot
     work.
     """
-    config = controller_config(controller, dt=period,
-                               **{**fields, 'filter_cutoff_hz': filter_cutoff_hz})
+    flat = {**fields, 'filter_cutoff_hz': filter_cutoff_hz}
+    nested = nested_fields(flat)
+    fuzzy = nested.pop('fuzzy', None)
+    config = controller_config(controller, dt=period, **nested)
+    if fuzzy:
+        try:
+            config = replace(config, fuzzy=replace(config.fuzzy, **fuzzy))
+        except FuzzyConfigError as exc:         # refused like any law setting, by name
+            raise ControlConfigError(str(exc)) from None
     if getattr(config, 'observer', None) is not None and observer_horizon_s >= 0.0:
         config = replace(config, observer=replace(config.observer, horizon_s=observer_horizon_s))
     return config

@@ -48,6 +48,8 @@ from dataclasses import dataclass, fields
 import math
 from typing import Any
 
+from fmtej_controller.parameters import described
+
 ERROR_TERMS = ('EN', 'EP')
 """Fuzzy sets of the error e (m), in the row order of Table 3."""
 
@@ -106,11 +108,20 @@ class FuzzyParams:
         hi - spread * w to 1 at hi. The paper gives no output shapes; see the module docstring.
     """
 
-    L: float = 0.001
-    L1_rate: float = 0.005    # reading 'b' (breakpoints_for_reading)
-    L2_rate: float = 0.01
-    L1_accel: float = 0.1
-    L2_accel: float = 0.2
+    # Reading 'b' of the paper's sentence (breakpoints_for_reading); the node parameters of the
+    # law's fuzzy breakpoints (fmtej_controller.parameters.parameter_specs lists them).
+    L: float = described(0.001, 'fuzzy error breakpoint L', unit='m', low=1e-6, high=1.0,
+                         parameter='fuzzy_L_m')
+    L1_rate: float = described(0.005, 'fuzzy inner error-rate breakpoint L1', unit='m/s',
+                               low=1e-6, high=10.0, parameter='fuzzy_L1_rate_mps')
+    L2_rate: float = described(0.01, 'fuzzy outer error-rate breakpoint L2 (> L1)', unit='m/s',
+                               low=1e-6, high=10.0, parameter='fuzzy_L2_rate_mps')
+    L1_accel: float = described(0.1, 'fuzzy inner error-acceleration breakpoint L1',
+                                unit='m/s^2', low=1e-6, high=100.0,
+                                parameter='fuzzy_L1_accel_mps2')
+    L2_accel: float = described(0.2, 'fuzzy outer error-acceleration breakpoint L2 (> L1)',
+                                unit='m/s^2', low=1e-6, high=100.0,
+                                parameter='fuzzy_L2_accel_mps2')
     d1_range: tuple = (-0.5, 0.5)
     d2_range: tuple = (-0.6, 0.6)
     output_spread: float = 0.5
@@ -328,38 +339,52 @@ def output_centroid(lo: float, hi: float, spread: float) -> Callable[[float, flo
     :param spread: support of each output set as a fraction of hi - lo, in (0, 1].
     :returns: function (wN, wP) -> crisp output in [lo, hi].
     """
-    mid = 0.5 * (lo + hi)
-    half = 0.5 * (hi - lo)
-    D = spread * (hi - lo)
-    D_sq = D * D
-    B = max(2.0 * D - (hi - lo), 0.0)
-    t = B / (2.0 * D)
+    lo, hi, mid, half, D, D_sq, B, t = centroid_constants(lo, hi, spread)
 
     # Closure over precomputed constants: no attribute or global lookups in the control loop.
     def centroid(wN, wP):
-        area_n = D * wN * (1.0 - 0.5 * wN)
-        area_p = D * wP * (1.0 - 0.5 * wP)
-        area = area_n + area_p
-        if B > 0.0:
-            m = wN if wN < wP else wP
-            if m > t:
-                m = t
-            area -= m * (B - m * D)
-        if area <= 0.0:
-            return 0.0
-        # Moments about the midpoint: each ramp's moment is known about its full end.
-        moment = (half * (area_p - area_n)
-                  + 0.5 * D_sq * (wN * (1.0 - wN * (1.0 - wN / 3.0))
-                                  - wP * (1.0 - wP * (1.0 - wP / 3.0))))
-        x = mid + moment / area
-        # Rounding must not push the value outside the universe the gains are designed for.
-        if x < lo:
-            return lo
-        if x > hi:
-            return hi
-        return x
+        return centroid_of(wN, wP, lo, hi, mid, half, D, D_sq, B, t)
 
     return centroid
+
+
+def centroid_of(wN: float, wP: float, lo: float, hi: float, mid: float, half: float, D: float,
+                D_sq: float, B: float, t: float) -> float:
+    """
+    Return the centroid of :func:`output_centroid` from its precomputed constants.
+
+    ``mid``, ``half``: the universe's midpoint and half-width; ``D`` the sets' support,
+    ``D_sq`` its square, ``B`` the overlap's base and ``t`` the overlap's height. Plain float
+    arithmetic, so that the compiled closed loop (fmtej_sim.batch) runs this very function.
+    """
+    area_n = D * wN * (1.0 - 0.5 * wN)
+    area_p = D * wP * (1.0 - 0.5 * wP)
+    area = area_n + area_p
+    if B > 0.0:
+        m = wN if wN < wP else wP
+        if m > t:
+            m = t
+        area -= m * (B - m * D)
+    if area <= 0.0:
+        return 0.0
+    # Moments about the midpoint: each ramp's moment is known about its full end.
+    moment = (half * (area_p - area_n)
+              + 0.5 * D_sq * (wN * (1.0 - wN * (1.0 - wN / 3.0))
+                              - wP * (1.0 - wP * (1.0 - wP / 3.0))))
+    x = mid + moment / area
+    # Rounding must not push the value outside the universe the gains are designed for.
+    if x < lo:
+        return lo
+    if x > hi:
+        return hi
+    return x
+
+
+def centroid_constants(lo: float, hi: float, spread: float) -> tuple[float, ...]:
+    """Return (lo, hi, mid, half, D, D_sq, B, t): the arguments of :func:`centroid_of`."""
+    D = spread * (hi - lo)
+    B = max(2.0 * D - (hi - lo), 0.0)
+    return lo, hi, 0.5 * (lo + hi), 0.5 * (hi - lo), D, D * D, B, B / (2.0 * D)
 
 
 def _neighbour_rules(table):

@@ -56,16 +56,40 @@ def described(default: Any, description: str, *, unit: str = '', low: float | No
         'parameter': parameter, 'read_only': read_only})
 
 
+def nested_fields(fields: dict[str, Any]) -> dict[str, Any]:
+    """
+    Return ``{field: value}`` with the dotted fields gathered per nested configuration.
+
+    ``{'fuzzy.L': v}`` becomes ``{'fuzzy': {'L': v}}``: the inverse of the dotted names
+    :func:`parameter_specs` gives a nested configuration's fields.
+    """
+    out: dict[str, Any] = {}
+    for name, value in fields.items():
+        head, dot, tail = name.partition('.')
+        if dot:
+            out.setdefault(head, {})[tail] = value
+        else:
+            out[name] = value
+    return out
+
+
 def parameter_specs(config: Any) -> tuple[ParameterSpec, ...]:
     """
     Return the node parameters of a configuration, in field order.
 
     The configuration is an instance (its values are the defaults) or a class (the fields'
-    defaults); every field made with :func:`described`.
+    defaults); every field made with :func:`described`, and those of a nested configuration
+    (``LawConfig.fuzzy``), whose ``field`` is then dotted: ``fuzzy.L``.
     """
     out = []
     for f in dataclasses.fields(config):
         if 'description' not in f.metadata:
+            nested = (getattr(config, f.name) if not isinstance(config, type)
+                      else f.default_factory() if f.default_factory is not dataclasses.MISSING
+                      else f.default)
+            if dataclasses.is_dataclass(nested) and not isinstance(nested, type):
+                out += [spec._replace(field=f'{f.name}.{spec.field}')
+                        for spec in parameter_specs(nested)]
             continue
         meta = f.metadata
         default = getattr(config, f.name) if not isinstance(config, type) else f.default

@@ -31,10 +31,12 @@ import math
 import time
 from typing import Any
 
+from fmtej_controller import fuzzy as fuzzy_mod, laws, observer
 from fmtej_controller.arm import chain_module, chain_parameters
-from fmtej_controller.fuzzy import FuzzyGainTuner
+from fmtej_controller.fuzzy import centroid_constants, FuzzyGainTuner
 from fmtej_controller.laws import LawConfig, low_pass_coefficient
 from fmtej_controller.sampling import at_stamp_resolution
+from fmtej_sim import plant as plant_mod
 from fmtej_sim.experiment import run_metrics
 import numpy as np
 
@@ -47,7 +49,7 @@ _F = ('visc0 visc1 coul0 coul1 stat0 stat1 deadband plant_limit backlash enc0 en
       'pnoise1 vnoise0 vnoise1 sh_period sh_latency sh_jitter el_period el_latency el_jitter '
       'act_delay act_jitter q0 q1 qd0 qd1 period kp kd ki fixed_ki e_max de_max limit '
       'alpha_cmd alpha_dde filter_hz dde_hz ja_min cfg_dt mem_time mem_limit rest_e rest_r '
-      'rest_hyst rest_leak fz_L fz_L1r fz_L2r fz_L1a fz_L2a d1_lo d1_hi d2_lo d2_hi spread '
+      'rest_hyst rest_leak fz_L fz_L1r fz_L2r fz_L1a fz_L2a '
       'horizon obs_step obs_apos obs_arate obs_dist obs_ppos obs_prate obs_pdamp obs_dlim '
       'obs_gap').split()
 # Indices of the integer parameter row.
@@ -153,9 +155,7 @@ def _rows(scenario, name):
     values['fixed_ki'] = cfg.ki if integrating and law != 'fmtej' else 0.0
     fz = cfg.fuzzy
     values.update({'fz_L': fz.L, 'fz_L1r': fz.L1_rate, 'fz_L2r': fz.L2_rate,
-                   'fz_L1a': fz.L1_accel, 'fz_L2a': fz.L2_accel, 'd1_lo': fz.d1_range[0],
-                   'd1_hi': fz.d1_range[1], 'd2_lo': fz.d2_range[0], 'd2_hi': fz.d2_range[1],
-                   'spread': fz.output_spread})
+                   'fz_L1a': fz.L1_accel, 'fz_L2a': fz.L2_accel})
     obs = cfg.observer
     if obs is not None:
         values.update({'horizon': obs.horizon_s, 'obs_step': obs.model_step_s,
@@ -204,7 +204,7 @@ def _streams(scenario):
     return normals, uniforms
 
 
-@lru_cache(maxsize=None)
+@lru_cache(maxsize=8)
 def _reference(trajectory, period, steps, horizon):
     """Return x_d, x_d', x_d'' at each tick and at each tick + horizon, as the runner asks."""
     ticks = np.array([at_stamp_resolution(k * period) for k in range(steps)])
@@ -227,6 +227,19 @@ def _kernel(gravity):
     hold_1, hold_2, hold_3 = (njit(getattr(chain, f'hold_{m}')) for m in (1, 2, 3))
     dynamics, kinematics = njit(chain.dynamics), njit(chain.kinematics)
     task_x, task_y = njit(chain.task_terms_0_x), njit(chain.task_terms_0_y)
+    # The equations' own functions, compiled: one function per equation for both paths.
+    soft_switch_gain = njit(laws.soft_switch_gain)             # eq. (10)
+    fuzzy_tuned_gains = njit(laws.fuzzy_tuned_gains)           # eq. (13)
+    task_force = njit(laws.task_force)                         # eq. (12)
+    sampled_damping_gain = njit(laws.sampled_damping_gain)
+    continuous_memory = njit(laws.continuous_memory)
+    low_pass_coefficient = njit(laws.low_pass_coefficient)
+    share = njit(observer.correction_share)
+    actuator_output = njit(plant_mod.actuator_output)
+    error_pair = njit(fuzzy_mod._error_pair)
+    four_pair = njit(fuzzy_mod._four_pair)
+    fire = njit(fuzzy_mod._fire)
+    centroid_of = njit(fuzzy_mod.centroid_of)
     inf, nan = math.inf, math.nan
 
     @numba.njit(cache=False)
@@ -363,9 +376,7 @@ def _kernel(gravity):
     @numba.njit(cache=False)
     def plant_step(fp, ip, ps, pi, x, u, dt, k):
         """Plant.step; returns the applied torque, or nan when the state is not finite."""
-        d, lim = fp[6], fp[7]
-        v = 0.0 if abs(u) <= d else u - math.copysign(d, u)
-        tau_a = min(lim, max(-lim, v))
+        tau_a = actuator_output(u, fp[6], fp[7])
         h = dt / ip[0]
         for _ in range(ip[0]):
             substep(fp, ip, ps, pi, x, tau_a, h, k)
@@ -407,12 +418,6 @@ def _kernel(gravity):
     # os_: [anchor_t, anchor_x0..3, d, last_fused0, last_fused1, latest0, latest1, u0,
     #       first_stamp0, first_stamp1, first_q0, first_q1, first_qd0, first_qd1]
     # oi: [anchor set, first set bits, pending count, command head, command tail]
-
-    @numba.njit(cache=False)
-    def share(dt, tau):
-        if tau <= 0.0:
-            return 1.0
-        return -math.expm1(-dt / tau) if dt > 0.0 else 0.0
 
     @numba.njit(cache=False)
     def obs_reset(os_, oi):
@@ -580,85 +585,21 @@ def _kernel(gravity):
     # --- fuzzy tuner --------------------------------------------------------------------
 
     @numba.njit(cache=False)
-    def four_pair(x, L1, L2):
-        if x <= -L1:
-            if x <= -L2:
-                return 0, 1.0, 0.0
-            big = (-x - L1) / (L2 - L1)
-            return 0, big, 1.0 - big
-        if x >= L1:
-            if x >= L2:
-                return 2, 0.0, 1.0
-            big = (x - L1) / (L2 - L1)
-            return 2, 1.0 - big, big
-        half = x / (2.0 * L1)
-        return 1, 0.5 - half, 0.5 + half
-
-    @numba.njit(cache=False)
-    def fire(pattern, x0, x1, y0, y1):
-        wn = 0.0
-        wp = 0.0
-        ws = (x0 if x0 < y0 else y0, x0 if x0 < y1 else y1,
-              x1 if x1 < y0 else y0, x1 if x1 < y1 else y1)
-        for c in range(4):
-            w = ws[c]
-            if pattern[c]:
-                if w > wp:
-                    wp = w
-            elif w > wn:
-                wn = w
-        return wn, wp
-
-    @numba.njit(cache=False)
-    def centroid(lo, hi, spread, wN, wP):
-        mid = 0.5 * (lo + hi)
-        half = 0.5 * (hi - lo)
-        D = spread * (hi - lo)
-        D_sq = D * D
-        B = max(2.0 * D - (hi - lo), 0.0)
-        t = B / (2.0 * D)
-        area_n = D * wN * (1.0 - 0.5 * wN)
-        area_p = D * wP * (1.0 - 0.5 * wP)
-        area = area_n + area_p
-        if B > 0.0:
-            m = wN if wN < wP else wP
-            if m > t:
-                m = t
-            area -= m * (B - m * D)
-        if area <= 0.0:
-            return 0.0
-        moment = (half * (area_p - area_n)
-                  + 0.5 * D_sq * (wN * (1.0 - wN * (1.0 - wN / 3.0))
-                                  - wP * (1.0 - wP * (1.0 - wP / 3.0))))
-        x = mid + moment / area
-        if x < lo:
-            return lo
-        if x > hi:
-            return hi
-        return x
-
-    @numba.njit(cache=False)
-    def fuzzy(fp, rules1, rules2, e, de, dde):
-        L = fp[F_FZ]
-        if e <= -L:
-            en, ep = 1.0, 0.0
-        elif e >= L:
-            en, ep = 0.0, 1.0
-        else:
-            half = e / (2.0 * L)
-            en, ep = 0.5 - half, 0.5 + half
+    def fuzzy(fp, rules1, rules2, c1, c2, e, de, dde):
+        """FuzzyGainTuner.evaluate: (D1, D2)."""
+        _, en, ep = error_pair(e, fp[F_FZ])
         kr, r0, r1 = four_pair(de, fp[F_FZ + 1], fp[F_FZ + 2])
         ka, a0, a1 = four_pair(dde, fp[F_FZ + 3], fp[F_FZ + 4])
         wn, wp = fire(rules1[kr, ka], r0, r1, a0, a1)
-        d1 = centroid(fp[F_FZ + 5], fp[F_FZ + 6], fp[F_FZ + 9], wn, wp)
+        d1 = centroid_of(wn, wp, c1[0], c1[1], c1[2], c1[3], c1[4], c1[5], c1[6], c1[7])
         wn, wp = fire(rules2[0, kr], en, ep, r0, r1)
-        return d1, centroid(fp[F_FZ + 7], fp[F_FZ + 8], fp[F_FZ + 9], wn, wp)
+        return d1, centroid_of(wn, wp, c2[0], c2[1], c2[2], c2[3], c2[4], c2[5], c2[6], c2[7])
 
     # --- the law --------------------------------------------------------------------------
     # cs: [integral, tau_prev, de_prev (nan: none), dde, filtered, memory_state, at_rest]
 
     @numba.njit(cache=False)
-    def compute(fp, ip, rules1, rules2, cs, q, qd, xd, xdd, dt_in, k):
+    def compute(fp, ip, rules1, rules2, cc, cs, q, qd, xd, xdd, dt_in, k):
         """TaskSpaceController.compute: (ok, tau, det, degenerate)."""
         if not math.isfinite(q[0] + q[1] + qd[0] + qd[1]):
             return False, 0.0, nan, False
@@ -676,10 +617,8 @@ def _kernel(gravity):
             return False, 0.0, nan, False
         else:
             dt = dt_in
-            alpha_cmd = 1.0 if fp[F_FILTER_HZ] <= 0 else \
-                1.0 - math.exp(-2.0 * math.pi * fp[F_FILTER_HZ] * dt)
-            alpha_dde = 1.0 if fp[F_DDE_HZ] <= 0 else \
-                1.0 - math.exp(-2.0 * math.pi * fp[F_DDE_HZ] * dt)
+            alpha_cmd = low_pass_coefficient(fp[F_FILTER_HZ], dt)
+            alpha_dde = low_pass_coefficient(fp[F_DDE_HZ], dt)
         integrate = ip[IX_INTEGRATES] != 0 and not degenerate
         acts = ip[IX_ACTS] != 0
         rate = xdd
@@ -706,12 +645,10 @@ def _kernel(gravity):
             if acts:
                 kd, ki = fp[F_KD], fp[F_FIXED_KI]
                 if ip[IX_FUZZY] != 0:
-                    d1, d2 = fuzzy(fp, rules1, rules2, e, de, cs[3])
-                    ki, kd = (0.5 + d1) * fp[F_KI], (1.0 + d2) * fp[F_KD]
+                    d1, d2 = fuzzy(fp, rules1, rules2, cc[0], cc[1], e, de, cs[3])
+                    ki, kd = fuzzy_tuned_gains(d1, d2, fp[F_KI], fp[F_KD])
                 if exact:
-                    if inertia > 0.0:
-                        xr = kd * dt / inertia
-                        kd = kd if xr < 1e-9 else inertia / dt * -math.expm1(-xr)
+                    kd = sampled_damping_gain(kd, inertia, dt)
                 rest = False
                 if fp[F_REST_E] > 0:
                     widen = fp[F_REST_HYST] if cs[6] != 0.0 else 1.0
@@ -727,19 +664,14 @@ def _kernel(gravity):
                 p = kp * e + kd * de + icmd
                 mem = 0.0
                 if ip[IX_MEMORY] != 0:
-                    kt = min(math.exp(-(abs(e) / fp[F_E_MAX] + abs(de) / fp[F_DE_MAX])),
+                    kt = min(soft_switch_gain(e, de, fp[F_E_MAX], fp[F_DE_MAX]),
                              fp[F_MEM_LIMIT])
                     T = fp[F_MEM_TIME]
                     if T > 0:
                         mem = cs[5]
                         if not (rest or degenerate):
                             previous_p = cs[1] - mem
-                            lk = 1.0 - kt
-                            if lk * dt < 1e-12 * T:
-                                mem = mem + kt * previous_p * dt / T
-                            else:
-                                target = kt * previous_p / lk
-                                mem = target + (mem - target) * math.exp(-lk * dt / T)
+                            mem = continuous_memory(mem, previous_p, kt, dt, T)
                     elif rest or degenerate:
                         mem = cs[5]
                     else:
@@ -756,11 +688,11 @@ def _kernel(gravity):
             if acts:
                 kd, ki, kt = fp[F_KD], fp[F_FIXED_KI], 0.0
                 if ip[IX_FUZZY] != 0:
-                    d1, d2 = fuzzy(fp, rules1, rules2, e, de, cs[3])
-                    ki, kd = (0.5 + d1) * fp[F_KI], (1.0 + d2) * fp[F_KD]
+                    d1, d2 = fuzzy(fp, rules1, rules2, cc[0], cc[1], e, de, cs[3])
+                    ki, kd = fuzzy_tuned_gains(d1, d2, fp[F_KI], fp[F_KD])
                 if ip[IX_MEMORY] != 0:
-                    kt = math.exp(-(abs(e) / fp[F_E_MAX] + abs(de) / fp[F_DE_MAX]))
-                tau_hat = kp * e + kd * de + ki * cs[0] + kt * cs[1]
+                    kt = soft_switch_gain(e, de, fp[F_E_MAX], fp[F_DE_MAX])
+                tau_hat = task_force(e, de, cs[0], cs[1], kp, kd, ki, kt)
         cs[2] = de
         tau_raw = ja[0] * tau_hat
         limit = fp[F_LIMIT]
@@ -793,7 +725,7 @@ def _kernel(gravity):
         return True
 
     @numba.njit(cache=False)
-    def run(fp, ip, k, rules1, rules2, ticks, ref, normals, unif, log_y, log_cmd, log_app,
+    def run(fp, ip, k, rules1, rules2, cc, ticks, ref, normals, unif, log_y, log_cmd, log_app,
             log_ja, log_flags):
         """One closed loop; returns (status, law steps): status 0 ran, else where it stopped."""
         steps = ip[IX_STEPS]
@@ -886,7 +818,8 @@ def _kernel(gravity):
                     qv = (sq[0], sq[1])
                     qdv = (sqd[0], sqd[1])
                     xd, xdd = ref[kk, 0], ref[kk, 1]
-                ok, tau, det, deg = compute(fp, ip, rules1, rules2, cs, qv, qdv, xd, xdd, dt, k)
+                ok, tau, det, deg = compute(fp, ip, rules1, rules2, cc, cs, qv, qdv, xd, xdd, dt,
+                                            k)
                 if not ok:
                     return 4, law_steps
                 last_stamp = stamp
@@ -979,21 +912,26 @@ def _kernel(gravity):
     empty = np.zeros(1)
     run(np.zeros(len(_F)), np.zeros(len(_I), dtype=np.int64),
         np.zeros(len(chain.constants(tuple(range(9))))), np.zeros((3, 3, 4), dtype=np.bool_),
-        np.zeros((1, 3, 4), dtype=np.bool_), empty, np.zeros((1, 6)), np.zeros(8),
+        np.zeros((1, 3, 4), dtype=np.bool_), np.ones((2, 8)), empty, np.zeros((1, 6)),
+        np.zeros(8),
         np.zeros(4), empty, empty, empty, empty, np.zeros(1, dtype=np.int8))
     return run
 
 
 assert F['q0'] + 3 == F['qd1'] and F['sh_latency'] + 3 == F['el_latency']
-assert F['act_delay'] + 1 == F['act_jitter'] and F['fz_L'] + 9 == F['spread']
+assert F['act_delay'] + 1 == F['act_jitter'] and F['fz_L'] + 4 == F['fz_L2a']
 assert F['sh_period'] + 3 == F['el_period']
 
 
-def _rules(name, scenario):
-    tuner = FuzzyGainTuner(scenario.config(name).fuzzy)
+def _fuzzy_tables(name, scenario):
+    """Return the rule patterns of D1 and D2 and their centroids' constants."""
+    fz = scenario.config(name).fuzzy
+    tuner = FuzzyGainTuner(fz)
     r1 = np.array(tuner._d1_rules, dtype=np.bool_)
     r2 = np.array(tuner._d2_rules, dtype=np.bool_)
-    return r1, r2
+    cc = np.array([centroid_constants(*fz.d1_range, fz.output_spread),
+                   centroid_constants(*fz.d2_range, fz.output_spread)])
+    return r1, r2, cc
 
 
 def prepare(tasks: Sequence[tuple[Any, str, Any]]) -> None:
@@ -1028,14 +966,14 @@ def run_tasks(tasks: Sequence[tuple[Any, str, Any]]) -> tuple[dict[Any, dict[str
         run = _kernel(arm.gravity != 0.0)
         fp, ip = _rows(scenario, name)
         k = np.array(chain_module(2, arm.gravity != 0.0).constants(chain_parameters(arm)))
-        r1, r2 = _rules(name, scenario)
+        r1, r2, cc = _fuzzy_tables(name, scenario)
         steps = int(ip[IX['steps']])
         horizon = float(fp[F['horizon']]) if ip[IX['observer']] else 0.0
         ticks, ref = _reference(scenario.trajectory, scenario.control_period, steps, horizon)
         normals, uniforms = _streams(scenario)
         log_y, log_cmd, log_app, log_ja = (np.zeros(steps) for _ in range(4))
         log_flags = np.zeros(steps, dtype=np.int8)
-        status, law_steps = run(fp, ip, k, r1, r2, ticks, ref, normals, uniforms, log_y,
+        status, law_steps = run(fp, ip, k, r1, r2, cc, ticks, ref, normals, uniforms, log_y,
                                 log_cmd, log_app, log_ja, log_flags)
         if status != 0:
             left.append((key, name, scenario))

@@ -175,13 +175,16 @@ class PlantParams:
         return replace(self, **changes)
 
 
+def actuator_output(u: float, deadband: float, limit: float) -> float:
+    """Torque one actuator delivers for the command u (N m): deadband, then saturation."""
+    v = 0.0 if abs(u) <= deadband else u - math.copysign(deadband, u)
+    return min(limit, max(-limit, v))
+
+
 def actuator_torque(params: PlantParams, u: Iterable[float]) -> list[float]:
-    """Torque each actuator delivers for commands u (N m): deadband, then saturation."""
-    out = []
-    for ui, d, lim in zip(u, params.deadband, params.torque_limit):
-        v = 0.0 if abs(ui) <= d else ui - math.copysign(d, ui)
-        out.append(min(lim, max(-lim, v)))
-    return out
+    """Torque each actuator delivers for commands u (N m): :func:`actuator_output` each."""
+    return [actuator_output(ui, d, lim)
+            for ui, d, lim in zip(u, params.deadband, params.torque_limit)]
 
 
 def _generalised_torque(params, tau_a):
