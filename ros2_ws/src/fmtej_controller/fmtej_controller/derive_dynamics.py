@@ -1,8 +1,9 @@
 """
 Derive a planar chain's dynamics with sympy and write them as a plain Python module.
 
-Run ``fmtej-derive-dynamics`` (or ``python -m fmtej_controller.derive_dynamics``) to rewrite
-the committed modules ``fmtej_controller/generated/planar_n{1,2,3}[_gravity].py`` (a module
+Run ``fmtej-derive-dynamics --out ros2_ws/src/fmtej_controller/fmtej_controller/generated``
+(``--check``: only compare) to rewrite the committed modules
+``fmtej_controller/generated/planar_n{1,2,3}[_gravity].py`` (a module
 with g = 0 substituted, for a horizontal arm, costs less per call than one that carries g);
 any other number of links is derived on first use into the cache directory
 (:func:`module_path`). The modules import nothing but ``math``: the rig needs no sympy.
@@ -446,10 +447,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         '\n\n')[0].strip())
     parser.add_argument('--check', action='store_true',
                         help='exit 1 if a committed module differs from a fresh derivation')
+    parser.add_argument('--out', type=Path, default=committed_path(1).parent,
+                        help='the folder of the modules (default: generated/ beside this '
+                        'file; for an installed package give the source tree one, '
+                        'ros2_ws/src/fmtej_controller/fmtej_controller/generated)')
     args = parser.parse_args(argv)
     stale = []
     for n, gravity in itertools.product(COMMITTED, (False, True)):
-        text, path = emit_source(n, gravity), committed_path(n, gravity)
+        text = emit_source(n, gravity)
+        path = args.out / committed_path(n, gravity).name
         if args.check:
             if not path.exists() or path.read_text() != text:
                 stale.append(str(path))

@@ -1,5 +1,5 @@
 """
-Many closed loops at once: the offline runner compiled with numba, B variations per call.
+Many closed loops, compiled: the offline runner compiled with numba, a batch of runs per call.
 
 :func:`fmtej_sim.experiment.run_closed_loop` is the reference: Python floats, the one loop the
 nodes share. This module is the same loop, operation for operation, compiled: the plant with its
@@ -9,9 +9,14 @@ actuator (:class:`fmtej_sim.loop.SensorLoop`), the controller's sampling rule
 (:class:`fmtej_controller.observer.StateObserver`), the laws
 (:class:`fmtej_controller.laws.TaskSpaceController`, every option) and the fuzzy tuner
 (:class:`fmtej_controller.fuzzy.FuzzyGainTuner`). The dynamics are the sympy-derived functions
-of :mod:`fmtej_controller.derive_dynamics`, the very code the Python path runs, compiled by
-numba. Every variation (plant parameters, loop timing, controller settings, seed) is a row of
+of :mod:`fmtej_controller.derive_dynamics` and the equations are the laws' own functions
+(eq. 10, 12, 13, the memory, the filters, the fuzzy sets and centroid, the actuator), the very
+code the Python path runs, compiled by numba; the classes' bookkeeping (queues, stick-slip
+events, the observer's pending samples) is written out here as scalar code over small arrays.
+Every variation (plant parameters, loop timing, controller settings, seed) is a row of
 parameters; their random streams are drawn by numpy exactly as the Python path draws them.
+:func:`run_tasks` runs a batch of them one after the other in this process (each is its own
+event-driven loop); :func:`fmtej_sim.runs.execute` spreads batches over processes or Dask.
 
 It covers what the sweeps and the tuner vary: the 2-link arm with one actuated joint and one
 task coordinate (the paper's and the rig's), the transpose laws with ``jacobian: model``. A
