@@ -10,9 +10,10 @@ Times, side by side in one process so that the ratios hold on a noisy machine:
 - ``--batch B`` variations of it (seeds 0..B-1) compiled on ``--jobs`` processes:
   ``aggregate real-time factor`` (simulated seconds of all runs per wall-clock second);
 - the per-call cost of the dynamics (H and C of eq. 1, one RK4 step of the plant, the task
-  terms of eq. 3-5) and of the controller step: the sympy-derived code on floats, the same
-  code compiled by numba, and the hand-written generator it replaced (its source read from the
-  git history: ``--generator-rev``), where the checkout has that history.
+  terms of eq. 3-5) and of the controller step: the sympy-derived code on floats, on numpy
+  arrays of 512 arms at once (structure of arrays, per arm), compiled by numba, and the
+  hand-written generator it replaced (its source read from the git history at
+  :data:`GENERATOR_REV`), where the checkout has that history.
 
 Targets (issue #16): single run >= 100x, aggregate over B = 512 >= 2000x on 2 cores.
 """
@@ -130,6 +131,15 @@ def dynamics_table(params: Any, controller: Any, q: list[float], qd: list[float]
         'controller': _per_call_us(lambda: controller.compute(q, qd, ref), calls // 4),
     }
     compiled = _numba_costs(arm, x, drive, visc, calls * 10)
+    # The same functions on numpy arrays of B arms at once (structure of arrays), per arm.
+    B = 512
+    xa, qa, qda = ([np.full(B, v) for v in values] for values in (x, q, qd))
+    da, va = [np.full(B, v) for v in drive], [np.full(B, v) for v in visc]
+    arrays = {
+        'dynamics': _per_call_us(lambda: arm_mod.dynamics_lists(arm, qa, qda), calls // 20) / B,
+        'rk4': _per_call_us(lambda: arm_mod.rk4_lists(arm, xa, da, va, 1e-3), calls // 20) / B,
+        'task': _per_call_us(lambda: arm_mod.task_terms_lists(arm, qa), calls // 20) / B,
+    }
     legacy = _legacy_arm_module(GENERATOR_REV)
     old = {}
     if legacy is not None:
@@ -151,11 +161,12 @@ def dynamics_table(params: Any, controller: Any, q: list[float], qd: list[float]
     names = {'dynamics': 'H(q), C(q, qd) of eq. (1)', 'rk4': 'one RK4 step of the plant',
              'task': 'task terms x, J, Ja~ of eq. (3)-(5)', 'controller': 'controller step'}
     head = f'generator ({GENERATOR_REV})' if old else 'generator (no git history here)'
-    lines = [f'per-call cost (us)        | sympy-derived, Python | sympy-derived, numba | {head}']
+    lines = ['per-call cost (us)        | sympy-derived: Python floats | numpy arrays, per arm '
+             f'of {B} | numba | {head}']
     for key, label in names.items():
         lines.append(f'  {label:<36} | {derived[key]:8.3f} | '
-                     + (f'{compiled[key]:8.3f}' if key in compiled else '     n/a') + ' | '
-                     + (f'{old[key]:8.3f}' if key in old else '     n/a'))
+                     + ' | '.join(f'{table[key]:8.3f}' if key in table else '     n/a'
+                                  for table in (arrays, compiled, old)))
     return lines
 
 
