@@ -144,3 +144,20 @@ def test_what_the_compiled_loop_does_not_cover_runs_on_the_python_path():
         assert_same_metrics(compiled[name], python[name])
     with pytest.raises(ValueError, match='engine'):
         runs.run_chunk(tasks, engine='fast')
+
+
+def test_a_compiled_run_that_stops_is_run_again_on_the_python_path(monkeypatch):
+    # Random streams too short for the run (noise on every reading): the compiled loop stops
+    # with 'the random streams ran out' instead of reading beyond them, and the task runs on
+    # the Python path, whose metrics come back.
+    src = load_scenario('case2')
+    src['duration'] = 3.0
+    src['metrics'] = {'final_window_s': 1.0, 'transient_s': 1.0}
+    scenario = parse(src)
+    real = batch._streams
+    monkeypatch.setattr(batch, '_streams', lambda s: tuple(a[:100] for a in real(s)))
+    done, left = batch.run_tasks([('run', 'fmtej', scenario)])
+    assert done == {} and [t[0] for t in left] == ['run']
+    assert 6 in batch.STOPS
+    compiled = runs.run_chunk([('run', 'fmtej', scenario)], engine='compiled')['run']
+    assert_same_metrics(compiled, runs.run_one(('run', 'fmtej', scenario))[1])

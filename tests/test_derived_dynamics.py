@@ -34,8 +34,16 @@ def test_the_derived_mass_matrix_is_the_closed_form_one(arm):
                                    atol=1e-15)
 
 
-def test_the_committed_modules_are_what_the_derivation_gives():
+def test_the_committed_modules_are_what_the_derivation_gives(tmp_path):
     assert derive_dynamics.main(['--check']) == 0
+    # Written elsewhere (--out), the same files; a changed one fails the check by name.
+    assert derive_dynamics.main(['--out', str(tmp_path)]) == 0
+    for n in derive_dynamics.COMMITTED:
+        for gravity in (False, True):
+            path = derive_dynamics.committed_path(n, gravity)
+            assert (tmp_path / path.name).read_text() == path.read_text()
+    (tmp_path / 'planar_n2.py').write_text('# edited by hand\n')
+    assert derive_dynamics.main(['--check', '--out', str(tmp_path)]) == 1
 
 
 def test_a_chain_beyond_the_committed_ones_is_derived_into_the_cache(tmp_path, monkeypatch):
