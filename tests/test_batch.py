@@ -84,7 +84,7 @@ def assert_same_metrics(compiled, reference):
     """Every metric of the reference run, equal to 1e-9 relative (timing figures aside)."""
     checked = 0
     for key, value in reference.items():
-        if key in ('wall_time_s', 'real_time_factor'):
+        if key in ('wall_time_s', 'real_time_factor', 'engine'):
             continue
         other = compiled[key]
         if value is None or other is None or (isinstance(value, float) and math.isnan(value)):
@@ -142,6 +142,9 @@ def test_what_the_compiled_loop_does_not_cover_runs_on_the_python_path():
     python = runs.run_chunk(tasks, engine='python')
     for name in ('tej', 'ann', 'fmtej'):
         assert_same_metrics(compiled[name], python[name])
+        assert python[name]['engine'] == 'python'
+    assert [compiled[name]['engine'] for name in ('tej', 'ann', 'fmtej')] == [
+        'python', 'python', 'compiled']
     with pytest.raises(ValueError, match='engine'):
         runs.run_chunk(tasks, engine='fast')
 
@@ -160,4 +163,5 @@ def test_a_compiled_run_that_stops_is_run_again_on_the_python_path(monkeypatch):
     assert done == {} and [t[0] for t in left] == ['run']
     assert 6 in batch.STOPS
     compiled = runs.run_chunk([('run', 'fmtej', scenario)], engine='compiled')['run']
+    assert compiled['engine'] == 'python'
     assert_same_metrics(compiled, runs.run_one(('run', 'fmtej', scenario))[1])

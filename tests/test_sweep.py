@@ -68,7 +68,8 @@ def test_a_sweep_over_four_points_reproduces_the_four_experiments(tmp_path):
                 assert value == float(theirs[key]) or (math.isnan(value) and theirs[key] == 'nan')
             else:
                 assert str('' if value is None else value) == theirs[key], key
-    assert 'engine: compiled' in (out / 'summary.md').read_text()
+    assert '(4 of them on the compiled loop' in (out / 'summary.md').read_text()
+    assert {r['engine'] for r in rows} == {'compiled'}
     for row in rows:
         folder = tmp_path / f'exp{row["run"]}'
         assert experiment_main(['--scenario', 'case2', '--controller', 'fmtej_rig',

@@ -31,14 +31,19 @@ def run_one(task: Task) -> tuple[Any, dict[str, Any]]:
 
 
 def run_chunk(tasks: Sequence[Task], engine: str = 'compiled') -> dict[Any, dict[str, Any]]:
-    """Run a chunk of tasks in this process with ``engine`` (:data:`ENGINES`); {key: metrics}."""
+    """
+    Run a chunk of tasks in this process with ``engine`` (:data:`ENGINES`); {key: metrics}.
+
+    Each run's metrics say which loop ran it: ``engine`` is 'compiled' or 'python'.
+    """
     if engine not in ENGINES:
         raise ValueError(f'engine must be one of {ENGINES}, got {engine!r}')
     out: dict[Any, dict[str, Any]] = {}
     if engine == 'compiled':
         from fmtej_sim.batch import run_tasks
-        out, tasks = run_tasks(tasks)
-    out.update(run_one(task) for task in tasks)
+        done, tasks = run_tasks(tasks)
+        out = {key: {**metrics, 'engine': 'compiled'} for key, metrics in done.items()}
+    out.update((key, {**metrics, 'engine': 'python'}) for key, metrics in map(run_one, tasks))
     return out
 
 

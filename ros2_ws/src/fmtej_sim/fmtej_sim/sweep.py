@@ -285,11 +285,13 @@ def run_sweep(base: Mapping[str, Any], controllers: Sequence[str], points: Seque
             rows.append({'run': k, 'controller': name, 'point': point, 'metrics': metrics,
                          'within_spec': within_spec(metrics, error_m, torque_std_nm)})
     fields = list(points[0])
+    compiled = sum(r['metrics'].get('engine') == 'compiled' for r in rows)
     write_runs(out / 'runs.csv', rows, fields)
     made = _plots(out, rows, fields, controllers) if plots else []
     lines = [f'# fmtej-sweep: {base.get("name", "scenario")}', '',
              f'{len(points)} points of {", ".join(fields)}; {len(tasks)} closed loops of '
-             f'{duration:g} s in {wall:.1f} s of wall time on {where} (engine: {engine}).', '',
+             f'{duration:g} s in {wall:.1f} s of wall time on {where} ({compiled} of them on the '
+             'compiled loop, the rest on the Python one).', '',
              f'Spec: steady-state error <= {error_m * 1e3:g} mm, torque std after the '
              f'transient <= {torque_std_nm:g} N m, the task never lost at a singular Ja~ '
              '(no step with |det Ja~| below ja_min).', '',
