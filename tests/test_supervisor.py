@@ -190,3 +190,34 @@ def test_the_mirrored_soft_limits_zero_a_law_torque_pushing_the_shoulder_out():
     wide, clock, _ = make(limits=JointLimits(-3.0, 3.0, 10.0))
     sample(wide, clock, 100.0)
     assert wide.tick(100.0).out.tau[0] == tau and wide.status == 'running'
+
+
+def test_a_torque_the_soft_limit_zeroes_winds_up_neither_the_integral_nor_the_observer():
+    """Anti-windup at the mirrored limits: held at the upper limit while case 2 asks to go up,
+    the law's torque is zeroed step after step; its integral and tau^ memory stay where they
+    were (as at a singular Ja~) instead of growing against the limit, and the observer of
+    fmtej_rig is told the zero that went out, not the law's torque."""
+    def rig_supervisor(limits):
+        clock, steady = ManualClock(100.0), ManualClock(5.0)
+        law = TaskSpaceController(ARM, law_config('fmtej_rig', dt=0.001))
+        sampled = SampledController(law, 0.001)
+        ref = ReferenceSource(PAPER_TRAJECTORIES['case2'](), ARM)
+        return Supervisor(sampled, ref, ('shoulder', 'elbow'), clock, steady, STALE, 10.0,
+                          limits=limits), clock, law, sampled
+    runs = {}
+    for label, limits in (('free', None), ('limited', JointLimits(-3.0, -0.68, 10.0))):
+        sup, clock, law, sampled = rig_supervisor(limits)
+        for k in range(200):
+            clock.t = 100.0 + 0.001 * k
+            sample(sup, clock, clock.t)
+            out = sup.tick(clock.t).out
+        # The command the observer's model has acting from now on.
+        runs[label] = (law.accumulators(), out.tau[0],
+                       sampled.observer._command_at(clock.t + 1.0)[0])
+    (integral, tau_prev, _), tau, _ = runs['free']
+    assert integral[0] > 0.0 and tau > 0.0            # free, the law winds up towards +y
+    assert runs['free'][2] == [tau]
+    (integral, tau_prev, memory), tau, acting = runs['limited']
+    assert tau == 0.0
+    assert integral == [0.0] and tau_prev == [0.0] and memory == [0.0]
+    assert acting == [0.0]

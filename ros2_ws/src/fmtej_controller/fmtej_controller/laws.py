@@ -496,6 +496,20 @@ class TaskSpaceController:
         self._memory_state = [0.0] * m       # M of continuous_memory (memory_time_s > 0)
         self._at_rest = [False] * m
 
+    def accumulators(self) -> tuple[list[float], list[float], list[float]]:
+        """Return what the law accumulates: the integral, the tau^ memory and its state M."""
+        return list(self._integral), list(self._tau_prev), list(self._memory_state)
+
+    def restore_accumulators(self, state: tuple[list[float], list[float], list[float]]
+                             ) -> None:
+        """
+        Put back the accumulators of :meth:`accumulators` (anti-windup).
+
+        For a step whose torque was not applied (a soft limit zeroed it): the integral and the
+        memory then hold, as they do at a singular Ja~, instead of winding up against the limit.
+        """
+        self._integral, self._tau_prev, self._memory_state = (list(v) for v in state)
+
     def _optioned_step(self, q, qd, ja, e, de, dt, alpha_dde, integrate, degenerate,
                        d1s, d2s, kis, kds, kts, icmd, tau_hat):
         """

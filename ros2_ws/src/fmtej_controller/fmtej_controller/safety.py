@@ -59,6 +59,12 @@ def shoulder_limits(positions: Sequence[float], velocity: float) -> JointLimits:
         raise LimitsError(f'position_limits_rad / velocity_limit_radps: {exc}') from exc
 
 
+def at_limit(position: float, velocity: float, limits: JointLimits) -> bool:
+    """Return whether the joint is at a position limit or at the velocity limit."""
+    return (position >= limits.upper or position <= limits.lower
+            or abs(velocity) >= limits.velocity)
+
+
 def limited_torque(tau: float, position: float, velocity: float,
                    limits: JointLimits) -> tuple[float, str | None]:
     """

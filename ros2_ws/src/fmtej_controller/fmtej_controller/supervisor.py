@@ -27,7 +27,7 @@ from typing import Any, Callable, NamedTuple
 
 from fmtej_controller.arm import task_position
 from fmtej_controller.laws import MeasurementError
-from fmtej_controller.safety import JointLimits, limited_torque
+from fmtej_controller.safety import at_limit, JointLimits, limited_torque
 from fmtej_controller.sampling import ns_to_time, SampleRefused
 from fmtej_controller.trajectories import (Constant, ExponentialStep, TaskTrajectory, Vector)
 import numpy as np
@@ -255,6 +255,12 @@ class Supervisor:
                 return self.refuse(f'shoulder samples arrive but their stamp has not advanced '
                                    f'for {timeout:g} s')
             return NOTHING
+        # At a soft limit the law's accumulators are kept, to be put back if the limit zeroes
+        # this step's torque (the neural network has none that this covers).
+        law = self.sampled.controller
+        kept = (law.accumulators() if self.limits is not None
+                and hasattr(law, 'accumulators')
+                and at_limit(measured[0][0], measured[1][0], self.limits) else None)
         try:
             out = self.sampled.step(now, self.reference.at, max_dt=timeout)
         except SampleRefused as exc:
@@ -269,6 +275,9 @@ class Supervisor:
             if why is not None:
                 out.tau[0] = tau
                 self.status = f'soft limit: zero torque ({why})'
+                if kept is not None:
+                    law.restore_accumulators(kept)    # no wind-up against the limit
+                self.sampled.commanded(out.tau, now)  # the observer: what really goes out
         self.last_tau = out.tau
         self._last_step_time = now
         self._held_at = None
