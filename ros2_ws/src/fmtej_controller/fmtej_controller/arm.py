@@ -218,7 +218,8 @@ class _Compiled:
         """(rk4, hold) functions for the sorted tuple of stuck joints (hold None: none)."""
         found = self._motion.get(stuck)
         if found is None:
-            mask = sum(1 << j for j in stuck)
+            from fmtej_controller.derive_dynamics import mask_of
+            mask = mask_of(stuck)
             found = self._motion[stuck] = (self.functions[f'rk4_{mask}'],
                                            self.functions.get(f'hold_{mask}'))
         return found
