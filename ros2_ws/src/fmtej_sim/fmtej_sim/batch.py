@@ -899,6 +899,8 @@ def _kernel(gravity):
                             count[ch] += 1
                 if ps[0] >= t_end - TIME_EPS:
                     break
+            # SensorLoop._sample_now once more, written out as above: a helper taking these
+            # arrays, inlined or not, made a run twice as slow when tried.
             every0 = not ch_period[0]
             every1 = not ch_period[1]
             if every0 or every1:
