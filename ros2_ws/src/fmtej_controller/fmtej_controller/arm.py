@@ -77,8 +77,8 @@ class PlanarArm:
     _K: tuple = field(init=False, repr=False, compare=False)
     _G: tuple = field(init=False, repr=False, compare=False)
     task_rows: tuple = field(init=False, repr=False, compare=False)
-    _code_float: object = field(init=False, repr=False, compare=False)
-    _code_array: object = field(init=False, repr=False, compare=False)
+    _code_float: Any = field(init=False, repr=False, compare=False)
+    _code_array: Any = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         for name in ('lengths', 'com', 'masses', 'inertias', 'active', 'task'):
@@ -186,6 +186,11 @@ _MODULES: dict[tuple[int, bool], types.ModuleType] = {}
 def chain_parameters(arm: 'PlanarArm') -> tuple[float, ...]:
     """Return the arm's parameter tuple p of the derived module (lengths, com, masses, ...)."""
     return arm.lengths + arm.com + arm.masses + arm.inertias + (float(arm.gravity),)
+
+
+def chain_constants(arm: 'PlanarArm') -> tuple[float, ...]:
+    """Return the arm's coefficients k (``constants(p)`` of its module, computed once per arm)."""
+    return arm._code_float.k
 
 
 class _Compiled:

@@ -37,9 +37,9 @@ import time
 from typing import Any
 
 from fmtej_controller import fuzzy as fuzzy_mod, laws, observer
-from fmtej_controller.arm import chain_module, chain_parameters
+from fmtej_controller.arm import chain_constants, chain_module
 from fmtej_controller.fuzzy import centroid_constants, FuzzyGainTuner
-from fmtej_controller.laws import LawConfig, low_pass_coefficient
+from fmtej_controller.laws import LawConfig
 from fmtej_controller.sampling import at_stamp_resolution
 from fmtej_sim import plant as plant_mod
 from fmtej_sim.experiment import run_metrics
@@ -126,9 +126,14 @@ def unsupported(scenario: Any, name: str) -> str | None:
     return None
 
 
-def _rows(scenario, name):
-    """Return the float and int parameter rows of one task."""
-    p, cfg = scenario.plant, scenario.config(name)
+def _rows(scenario, law):
+    """
+    Return the float and int parameter rows of one task.
+
+    ``law`` is the task's :class:`fmtej_controller.laws.TaskSpaceController`: which terms it
+    has and its filter coefficients are read from it, as its own step decides them.
+    """
+    p, cfg = scenario.plant, law.config
     fp = np.zeros(len(_F))
     ip = np.zeros(len(_I), dtype=np.int64)
     values = {
@@ -148,16 +153,12 @@ def _rows(scenario, name):
         'qd1': scenario.qd0[1], 'period': scenario.control_period,
         'kp': cfg.kp, 'kd': cfg.kd, 'ki': cfg.ki, 'e_max': cfg.e_max, 'de_max': cfg.de_max,
         'limit': cfg.torque_limit,
-        'alpha_cmd': low_pass_coefficient(cfg.filter_cutoff_hz, cfg.dt),
-        'alpha_dde': low_pass_coefficient(cfg.dde_cutoff_hz, cfg.dt),
+        'alpha_cmd': law._alpha_cmd, 'alpha_dde': law._alpha_dde, 'fixed_ki': law._fixed_ki,
         'filter_hz': cfg.filter_cutoff_hz, 'dde_hz': cfg.dde_cutoff_hz, 'ja_min': cfg.ja_min,
         'cfg_dt': cfg.dt, 'mem_time': cfg.memory_time_s, 'mem_limit': cfg.memory_gain_limit,
         'rest_e': cfg.rest_error_m, 'rest_r': cfg.rest_rate_mps,
         'rest_hyst': cfg.rest_hysteresis, 'rest_leak': cfg.rest_leak_s,
     }
-    law = cfg.law
-    integrating = law in ('mtej_i', 'mtej_i100', 'mtej_i250', 'fmtej')
-    values['fixed_ki'] = cfg.ki if integrating and law != 'fmtej' else 0.0
     fz = cfg.fuzzy
     values.update({'fz_L': fz.L, 'fz_L1r': fz.L1_rate, 'fz_L2r': fz.L2_rate,
                    'fz_L1a': fz.L1_accel, 'fz_L2a': fz.L2_accel})
@@ -174,13 +175,9 @@ def _rows(scenario, name):
     ints = {'substeps': p.substeps, 'splits': p.event_splits,
             'sticky': sum(1 << i for i in p._sticky),
             'steps': int(round(scenario.duration / scenario.control_period)),
-            'acts': law != 'open_loop', 'integrates': integrating,
-            'memory': cfg.use_memory and law not in ('tej', 'open_loop'),
-            'fuzzy': law == 'fmtej', 'applied': cfg.memory_source == 'applied',
-            'options': (cfg.rate_discretisation != 'none'
-                        or cfg.integral_form != 'gain_times_integral'
-                        or cfg.memory_time_s > 0 or cfg.memory_gain_limit < 1.0
-                        or cfg.rest_error_m > 0),
+            'acts': law._acts, 'integrates': law._integrates, 'memory': law._memory,
+            'fuzzy': law._fuzzy is not None, 'applied': cfg.memory_source == 'applied',
+            'options': law._options,
             'exact': cfg.rate_discretisation == 'exact',
             'gained': cfg.integral_form == 'integral_of_gained_error',
             'observer': obs is not None, 'row': p.arm.task_rows[0]}
@@ -212,14 +209,13 @@ def _streams(scenario):
 @lru_cache(maxsize=8)
 def _reference(trajectory, period, steps, horizon):
     """Return x_d, x_d', x_d'' at each tick and at each tick + horizon, as the runner asks."""
-    ticks = np.array([at_stamp_resolution(k * period) for k in range(steps)])
-    now = np.array([at_stamp_resolution(float(t)) for t in ticks])
+    ticks = [at_stamp_resolution(k * period) for k in range(steps)]
     table = np.empty((steps, 6))
-    for k in range(steps):
-        table[k, 0:3] = [v[0] for v in trajectory.sample(float(now[k]))]
-        t = float(now[k]) + horizon
-        table[k, 3:6] = [v[0] for v in trajectory.sample(t)] if horizon else table[k, 0:3]
-    return ticks, table
+    for k, now in enumerate(ticks):
+        table[k, 0:3] = [v[0] for v in trajectory.sample(now)]
+        table[k, 3:6] = ([v[0] for v in trajectory.sample(now + horizon)] if horizon
+                         else table[k, 0:3])
+    return np.array(ticks), table
 
 
 @lru_cache(maxsize=None)
@@ -930,10 +926,10 @@ assert F['act_delay'] + 1 == F['act_jitter'] and F['fz_L'] + 4 == F['fz_L2a']
 assert F['sh_period'] + 3 == F['el_period']
 
 
-def _fuzzy_tables(name, scenario):
+def _fuzzy_tables(law):
     """Return the rule patterns of D1 and D2 and their centroids' constants."""
-    fz = scenario.config(name).fuzzy
-    tuner = FuzzyGainTuner(fz)
+    fz = law.config.fuzzy
+    tuner = law._fuzzy or FuzzyGainTuner(fz)     # (a law without fuzzy gains never reads them)
     r1 = np.array(tuner._d1_rules, dtype=np.bool_)
     r2 = np.array(tuner._d2_rules, dtype=np.bool_)
     cc = np.array([centroid_constants(*fz.d1_range, fz.output_spread),
@@ -971,9 +967,10 @@ def run_tasks(tasks: Sequence[tuple[Any, str, Any]]) -> tuple[dict[Any, dict[str
         wall = time.perf_counter()
         arm = scenario.plant.arm
         run = _kernel(arm.gravity != 0.0)
-        fp, ip = _rows(scenario, name)
-        k = np.array(chain_module(2, arm.gravity != 0.0).constants(chain_parameters(arm)))
-        r1, r2, cc = _fuzzy_tables(name, scenario)
+        law = scenario.controller(name)
+        fp, ip = _rows(scenario, law)
+        k = np.array(chain_constants(arm))
+        r1, r2, cc = _fuzzy_tables(law)
         steps = int(ip[IX['steps']])
         horizon = float(fp[F['horizon']]) if ip[IX['observer']] else 0.0
         ticks, ref = _reference(scenario.trajectory, scenario.control_period, steps, horizon)
@@ -986,22 +983,22 @@ def run_tasks(tasks: Sequence[tuple[Any, str, Any]]) -> tuple[dict[Any, dict[str
             left.append((key, name, scenario))
             continue
         wall = time.perf_counter() - wall
-        done[key] = _metrics(scenario, name, ticks, ref, log_y, log_cmd, log_app, log_ja,
-                             log_flags, law_steps, wall)
+        done[key] = _metrics(scenario, law.config, ticks, ref, log_y, log_cmd, log_app,
+                             log_ja, log_flags, law_steps, wall)
     return done, left
 
 
-def _metrics(scenario, name, ticks, ref, log_y, log_cmd, log_app, log_ja, log_flags,
+def _metrics(scenario, cfg, ticks, ref, log_y, log_cmd, log_app, log_ja, log_flags,
              law_steps, wall):
+    """Return the run's metrics (run_metrics') from the compiled loop's logs."""
     arm = scenario.plant.arm
     coord = arm.task[0]
     y_des = ref[:, 0]
     cols = {'t': ticks, coord: log_y, f'{coord}_des': y_des, 'e_true': y_des - log_y,
             'tau_cmd': log_cmd, 'tau_applied': log_app, 'ja_eff': log_ja,
             'degenerate': (log_flags & 1).astype(float)}
-    cfg = scenario.config(name)
     metrics = run_metrics(cols, arm, scenario.trajectory, scenario.metrics, cfg.torque_limit)
     metrics.update({'wall_time_s': wall,
                     'real_time_factor': scenario.duration / wall if wall > 0 else math.inf,
                     'law_steps': int(law_steps)})
-    return {k: v for k, v in metrics.items() if not isinstance(v, str)}
+    return metrics

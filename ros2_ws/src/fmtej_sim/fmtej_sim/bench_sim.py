@@ -30,7 +30,7 @@ from typing import Any
 from unittest import mock
 
 from fmtej_controller import laws
-from fmtej_controller.arm import chain_module, chain_parameters
+from fmtej_controller.arm import chain_constants, chain_module
 from fmtej_sim import batch
 from fmtej_sim.experiment import simulate
 from fmtej_sim.plant import LOOP_FIELDS, Plant
@@ -76,7 +76,7 @@ def _numba_costs(arm, x, drive, visc, calls):
     """Per-call us of dynamics, RK4 and task terms compiled by numba (timed inside numba)."""
     import numba
     chain = chain_module(arm.n, arm.gravity != 0.0)
-    k = np.array(chain.constants(chain_parameters(arm)))
+    k = np.array(chain_constants(arm))
     dyn, rk4 = numba.njit(chain.dynamics), numba.njit(chain.rk4_0)
     task = numba.njit(getattr(chain, 'task_terms_0_' + 'xy'[arm.task_rows[0]]))
 
