@@ -32,6 +32,7 @@ import math
 import types
 from typing import Any, TypeAlias
 
+from fmtej_controller import derive_dynamics
 import numpy as np
 import numpy.typing as npt
 
@@ -166,7 +167,6 @@ def chain_module(n: int, gravity: bool) -> types.ModuleType:
     key = (n, bool(gravity))
     if key in _MODULES:
         return _MODULES[key]
-    from fmtej_controller import derive_dynamics
     name = derive_dynamics.module_name(n, gravity)
     if n in derive_dynamics.COMMITTED:
         module = importlib.import_module(f'fmtej_controller.generated.{name}')
@@ -214,8 +214,7 @@ class _Compiled:
         self.k = module.constants(chain_parameters(arm))
         self.kinematics = functions['kinematics']
         self.dynamics = functions['dynamics']
-        from fmtej_controller.derive_dynamics import task_terms_name
-        self.task_terms = functions[task_terms_name(arm.active, arm.task_rows)]
+        self.task_terms = functions[derive_dynamics.task_terms_name(arm.active, arm.task_rows)]
         self.solvers = {k: functions[f'solve{k}'] for k in range(1, arm.n + 1)}
         self._motion = {}
 
@@ -223,8 +222,7 @@ class _Compiled:
         """(rk4, hold) functions for the sorted tuple of stuck joints (hold None: none)."""
         found = self._motion.get(stuck)
         if found is None:
-            from fmtej_controller.derive_dynamics import mask_of
-            mask = mask_of(stuck)
+            mask = derive_dynamics.mask_of(stuck)
             found = self._motion[stuck] = (self.functions[f'rk4_{mask}'],
                                            self.functions.get(f'hold_{mask}'))
         return found

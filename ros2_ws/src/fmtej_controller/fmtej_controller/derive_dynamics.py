@@ -201,10 +201,6 @@ def mask_of(joints: Iterable[int]) -> int:
     return sum(1 << j for j in joints)
 
 
-def _task_name(active, rows):
-    return 'task_terms_{}_{}'.format(''.join(map(str, active)), ''.join('xy'[r] for r in rows))
-
-
 def emit_source(n: int, gravity: bool = False) -> str:
     """Return the source of the module of an n-link chain (see the module docstring)."""
     import sympy
@@ -367,7 +363,7 @@ def emit_source(n: int, gravity: bool = False) -> str:
             pieces = [pos[r] for r in rows] + [jac[r][i] for r in rows for i in range(n)]
             pieces += [H[i][j] for i in passive for j in passive + list(active)]
             trig, consts = body(pieces)
-            src.append(f'def {_task_name(active, rows)}(q, k):')
+            src.append(f'def {task_terms_name(active, rows)}(q, k):')
             src.append(f'    """Task x, J and the effective Jacobian Ja~ of eq. (5): actuated '
                        f'{active}, rows {rows}."""')
             src += unpack_q() + consts + trig
@@ -394,7 +390,7 @@ def emit_source(n: int, gravity: bool = False) -> str:
 
 def task_terms_name(active: Iterable[int], rows: Iterable[int]) -> str:
     """Return the name of the task-terms function of an actuated set and task rows."""
-    return _task_name(tuple(active), tuple(rows))
+    return 'task_terms_{}_{}'.format(''.join(map(str, active)), ''.join('xy'[r] for r in rows))
 
 
 def module_name(n: int, gravity: bool) -> str:

@@ -77,8 +77,8 @@ def check_fields(controller: str, fields: Sequence[str]) -> dict[str, str]:
     A field must be a node parameter of the controller (tuned.yaml sets it) and positive (the
     search is in log space around it).
     """
-    names = {spec.field: spec.name for spec in parameter_specs(controller_config(controller))}
     config = controller_config(controller)
+    names = {spec.field: spec.name for spec in parameter_specs(config)}
     for field in fields:
         if field not in names:
             raise SweepError(f'--fields: {field!r} is not a node parameter of {controller}; '
