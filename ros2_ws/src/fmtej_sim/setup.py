@@ -40,6 +40,7 @@ setup(
             'fmtej-bag-recover = fmtej_sim.bag_recover:main',
             'fmtej-bench-graph = fmtej_sim.bench_graph:main',
             'fmtej-bench-drive = fmtej_sim.bench_drive:main',
+            'fmtej-bench-cpu = fmtej_sim.bench_cpu:main',
             'fmtej-study-drive = fmtej_sim.drive_study:main',
             'fmtej-study-loop = fmtej_sim.loop_study:main',
             'fmtej-bench-vision = fmtej_sim.bench_vision:main',
