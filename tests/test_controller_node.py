@@ -161,6 +161,35 @@ def test_stale_measurement_makes_the_node_command_zero(graph):
     assert 'stale' in graph['node']._sup.status
 
 
+@pytest.mark.parametrize('graph', [[Parameter('control_rate_hz', value=1000.0)]], indirect=True)
+def test_the_control_timer_ticks_only_while_samples_come(graph):
+    """A 1 kHz timer over 100 Hz samples: the timer is armed by each sample and stopped by
+    the first tick that finds nothing new, so the node ticks at most twice per sample
+    (before: ten times, and a thousand times a second with no input at all, 47 % of a core),
+    steps the law once per sample, and when the samples stop the quiet timer holds."""
+    node = graph['node']
+    for _ in range(20):
+        graph['executor'].spin_once(timeout_sec=0.01)
+    assert node._timer.is_canceled()                  # no input: no control ticks
+    ticks, count = node._steps, len(graph['commands'])
+    q, qd = [-0.68, 1.57], [0.0, 0.0]
+    for _ in range(30):
+        publish_state(graph, q, qd)
+        next_command(graph)
+        end = time.monotonic() + 0.01                 # the drive's 100 Hz cycle
+        while time.monotonic() < end:
+            graph['executor'].spin_once(timeout_sec=0.002)
+    steps = [c for c in graph['commands'][count:] if c != [0.0]]
+    assert len(steps) == 30, graph['commands'][count:]
+    assert node._steps - ticks <= 2 * 30, node._steps - ticks
+    # The samples stop: the stale rule's deadline holds (zero torque, and says why).
+    assert next_command(graph, timeout=3.0) == [0.0]
+    deadline = time.monotonic() + 3.0
+    while not any('stale' in d for d in graph['diagnostics']) and time.monotonic() < deadline:
+        graph['executor'].spin_once(timeout_sec=0.05)
+    assert any('stale' in d for d in graph['diagnostics']), graph['diagnostics'][-3:]
+
+
 def test_a_step_on_a_fresh_sample_integrates_over_the_time_between_the_samples():
     # Samples 10 ms apart picked up by 1 kHz ticks 11 ms apart: the law differences the two
     # samples, so its dt is theirs; without samples (every tick steps) the elapsed time; the

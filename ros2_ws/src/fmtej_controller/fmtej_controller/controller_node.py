@@ -167,8 +167,19 @@ class ControllerNode(Node):
         # The control step: on the timer, in the shoulder callback, or on the plant's ticks in
         # lockstep. A timer always supervises (holds, stale samples) except in lockstep.
         self._on_sample = trigger == 'sample' and not self._lockstep
+        # Stepping on fresh samples, the timer runs only while there is something to do: a
+        # sample arms it (the law steps one period after the sample came) and a tick that
+        # finds nothing new stops it, so a node with no input, or a 1 kHz timer over 100 Hz
+        # samples, costs no executor wake-ups for ticks that would do nothing. The quiet timer
+        # is the deadline of the stale rule then: it fires stale_timeout_s after the newest
+        # sample of any joint, or after the start, and every stale_timeout_s after that, and
+        # holds (saying which measurement is missing or stale).
+        self._armed = self._sampled.fresh_only and not self._on_sample and not self._lockstep
         self._timer = None if self._lockstep else self.create_timer(
-            self._period * (10.0 if self._on_sample else 1.0), self._step)
+            self._period * (10.0 if self._on_sample else 1.0), self._step,
+            autostart=not self._armed)
+        self._quiet = (self.create_timer(gp('stale_timeout_s').value, self._on_quiet)
+                       if self._armed else None)
         self._diag_timer = self.create_timer(0.5, self._publish_diagnostics)
         # On the steady clock: it runs when the node clock (sim time) has stopped.
         steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -190,6 +201,8 @@ class ControllerNode(Node):
 
     def _apply(self, params):
         self._sup.stale_timeout = self.get_parameter('stale_timeout_s').value
+        if self._quiet is not None:
+            self._quiet.timer_period_ns = round(self._sup.stale_timeout * 1e9)
         self._sup.setpoint_rate = self.get_parameter('setpoint_rate').value
         if self._live and any(p.name in {spec.name for spec in self._tunable} for p in params):
             # The new gains take effect now; the integral, the memory and the filter carry on.
@@ -213,6 +226,10 @@ class ControllerNode(Node):
 
     def _store(self, msg):
         self._sup.store(msg.name, msg.position, msg.velocity, stamp_to_ns(msg.header.stamp))
+        if self._armed:
+            if self._timer.is_canceled():
+                self._timer.reset()          # the next tick, one period from now
+            self._quiet.reset()              # the stale rule's deadline, from now
         if self._ticks.pending is not None:
             self._answer_tick()
 
@@ -300,7 +317,13 @@ class ControllerNode(Node):
         The trigger, or with ``trigger: sample`` the supervisor that notices missing and stale
         samples.
         """
-        self._control(self._now(), supervising=self._on_sample)
+        result = self._control(self._now(), supervising=self._on_sample)
+        if self._armed and result.out is None and not result.zero:
+            self._timer.cancel()             # nothing to do until the next sample arms it
+
+    def _on_quiet(self):
+        """No sample of any joint for stale_timeout_s (node clock): the tick that holds."""
+        self._control(self._now(), supervising=True)
 
     def _control(self, now, answer=None, supervising=False):
         """
@@ -310,7 +333,7 @@ class ControllerNode(Node):
         (:meth:`fmtej_controller.supervisor.Supervisor.tick`). ``answer``: in lockstep, (tick
         number, the newest shoulder stamp in ns) of the tick the plant waits on; it is answered on
         fmtej/state whatever the tick did. ``supervising``: a supervisor's tick, not counted in the
-        timing figures.
+        timing figures. Returns the supervisor's :class:`fmtej_controller.supervisor.TickResult`.
         """
         self._steps += 1
         if not supervising:
@@ -329,6 +352,7 @@ class ControllerNode(Node):
             tau = self._sent if self._sent is not None else (0.0 if last is None else last[0])
             self._publish_state(answer[1], tau, math.nan, math.nan, now,
                                 self._sent is not None, number, None)
+        return result
 
     def _send(self, result):
         """Return the command of a tick's result: the law's, or a hold's or a refusal's zero."""
