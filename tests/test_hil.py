@@ -32,18 +32,15 @@ from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy  # 
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 
-from fmtej_sim.drive_study import FILTER_HZ, lockstep, Q0  # noqa: E402
-from fmtej_sim.graph import (arm_arguments, realtime_prefix, start_node,  # noqa: E402
-                             stop_process)
-from fmtej_sim.presets import build_plant, preset_dict  # noqa: E402
+from fmtej_sim import hil  # noqa: E402
+from fmtej_sim.drive_study import lockstep  # noqa: E402
+from fmtej_sim.graph import realtime_prefix, start_node, stop_process  # noqa: E402
 
 DURATION = 20.0          # s of reference; case 2 settles in about 7 s on the rig
-# Controller rate (Hz), the same in both loops: the drive's cycle (100 Hz, docs/drive.md) gives
-# a fresh shoulder sample each controller step; the law's derivative terms see repeated samples
-# when it runs faster than its measurements (measured: a limit cycle at 500 Hz over 100 Hz).
-RATE = 1000.0
-DRIVE_RATE = 100.0       # drive cycle (Hz): the default (150 asked ran at 120 Hz, no better)
-RIG_ARM = arm_arguments(build_plant(preset_dict('rig')).arm)
+# The controller's rate and the drive's cycle, the same in both loops (fmtej_sim.hil): a fresh
+# shoulder sample each drive cycle, taken up one controller period after it arrives.
+RATE = hil.CONTROL_RATE_HZ
+DRIVE_RATE = hil.DRIVE_RATE_HZ
 # Every node of both loops under SCHED_FIFO where this process may (root or CAP_SYS_NICE), as
 # a rig runs its control loop: at normal priority two busy processes beside the test made the
 # direct loop chatter (torque std 0.087 N m) and stalled the HIL loop for 0.2 s (measured).
@@ -142,23 +139,9 @@ def _steady_state_error(series):
     return float(np.mean(np.abs(e[t >= t[-1] - 2.0]))), len(t)
 
 
-def _controller():
-    return start_node('fmtej_controller', 'controller_node', [
-        '-p', f'control_rate_hz:={RATE}', '-p', f'filter_cutoff_hz:={FILTER_HZ}',
-        # The rig's controller (the node's default): the literal law's chatter through the
-        # drive's 100 Hz cycle (docs/control-laws.md) made this comparison a coin toss.
-        '-p', 'controller:=fmtej_rig', '-p', 'trajectory:=case2', *RIG_ARM], prefix=RT_PREFIX)
-
-
 def _direct_run():
-    procs = {'controller': _controller(),
-             'plant': start_node('fmtej_sim', 'plant_node', [
-                 '-p', 'preset:=rig', '-p', 'sim_time:=false',
-                 '-p', f'initial_q:=[{Q0[0]},{Q0[1]}]',
-                 # the encoder sampled at the drive's cycle, as the drive node reads it; the
-                 # elbow at every step, as the rig emulator publishes it
-                 '-p', f"plant_overrides:='{{loop: ideal, shoulder_rate_hz: {DRIVE_RATE}}}'"],
-                 prefix=RT_PREFIX)}
+    procs = {'controller': hil.start('controller', prefix=RT_PREFIX),
+             'plant': hil.start('plant', prefix=RT_PREFIX)}
     probe = Probe()
     try:
         _run_until_duration(probe, procs)
@@ -171,23 +154,10 @@ def _direct_run():
 def _start_hil(link, probe, procs):
     """Start the rig emulator, the drive (configured and active) and the controller into
     ``procs``; the drive's lifecycle clients (change, get)."""
-    procs['rig'] = start_node('fmtej_sim', 'rig_emulator_node', [
-        '-p', 'preset:=rig', '-p', f'initial_q:=[{Q0[0]},{Q0[1]}]', '-p', f'link_path:={link}',
-        '-p', 'baud:=115200'], prefix=RT_PREFIX)
+    procs['rig'] = hil.start('rig', link, prefix=RT_PREFIX)
     probe.spin_until(lambda: os.path.exists(link), 20.0, procs, f'the pty link {link}')
-    procs['drive'] = start_node('fmtej_controller', 'drive_node', [
-        '-p', f'port:={link}', '-p', 'baud:=115200', '-p', f'rate_hz:={DRIVE_RATE}',
-        '-p', f'joint_offset_rad:={Q0[0]}', '-p', 'send_on_command:=true',
-        # one write for the cycle's three queries: 2.4 ms instead of 4.2 ms from the
-        # position reading to the published joint_states (docs/drive.md)
-        '-p', 'pipeline_queries:=true',
-        # A loaded CI machine stalls processes for tens of ms: a longer reply timeout
-        # than the 50 ms default keeps that from reading as a dead drive.
-        '-p', 'reply_timeout_s:=0.2',
-        # LCC = LPC: the direct loop's plant has no thermal current limit either (the
-        # rig's would cut the law's chattering torque to 0.2 N m: docs/drive.md).
-        '-p', 'continuous_current_a:=3.5'], prefix=RT_PREFIX)
-    procs['controller'] = _controller()
+    procs['drive'] = hil.start('drive', link, prefix=RT_PREFIX)
+    procs['controller'] = hil.start('controller', prefix=RT_PREFIX)
     # The loop starts when the drive is activated, and only once the controller spins
     # (its first /diagnostics): a process stalls for about 0.34 s while it starts up on
     # this machine (node creation, the first log line, the first publications), and a

@@ -35,7 +35,8 @@ the next command then acts.
 
 Homing (:mod:`fmtej_controller.homing`): ``~/home`` (std_srvs/Trigger), with the arm at rest
 and no torque applied, makes the shoulder read the reference of ``home_source``: the camera's
-shoulder (``vision_shoulder_name`` on ``vision/joint_states``) or a mechanical reference at
+shoulder (``vision_shoulder_name`` on ``vision/joint_states``, subscribed while the drive is
+active) or a mechanical reference at
 ``home_reference_rad``. The offset goes to ``home_file``, which each configure reads (so a
 restart of the node keeps it; ``joint_offset_rad`` applies only without one). A power cycle of
 the drive restarts its count: whenever the camera and the encoder both see the arm at rest,
@@ -174,8 +175,10 @@ class DriveNode(LifecycleNode):
         self.create_service(Trigger, '~/estop', self._on_estop_service)
         self.create_service(Trigger, '~/reset_estop', self._on_reset_estop)
         self.create_service(Trigger, '~/home', self._on_home)
-        self.create_subscription(JointState, 'vision/joint_states', self._on_vision,
-                                 qos_profile_sensor_data)
+        # The camera's shoulder, for ~/home and the home check: subscribed while the drive is
+        # active (both need its readings), so that the camera's stream costs an unconfigured
+        # or inactive drive nothing.
+        self._vision_sub = None
         self._vision = collections.deque(maxlen=256)   # (monotonic receive s, shoulder rad)
         self._home = None             # the HomeRecord in use, None: joint_offset_rad
         self._home_mismatch = None    # why the encoder and the camera disagree, if they do
@@ -273,6 +276,10 @@ class DriveNode(LifecycleNode):
             self._supervisor.cancel()
             self.destroy_timer(self._supervisor)
             self._supervisor = None
+        if self._vision_sub is not None:
+            self.destroy_subscription(self._vision_sub)
+            self._vision_sub = None
+            self._vision.clear()
         io, self._io = self._io, None
         if io is not None and io is not threading.current_thread():
             self._io_stop.set()
@@ -361,6 +368,8 @@ class DriveNode(LifecycleNode):
                                     args=(1.0 / self.get_parameter('rate_hz').value,),
                                     daemon=True)
         self._supervisor = self.create_timer(0.05, self._supervise)
+        self._vision_sub = self.create_subscription(JointState, 'vision/joint_states',
+                                                    self._on_vision, qos_profile_sensor_data)
         self._io.start()
         self._status = 'active'
         self.get_logger().info('drive enabled, cycle running')

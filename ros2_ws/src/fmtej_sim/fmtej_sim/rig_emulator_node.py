@@ -6,10 +6,12 @@ wall clock, as many steps as the wall clock has run on: :mod:`fmtej_sim.pacing`)
 :class:`fmtej_sim.faulhaber_emulator.FaulhaberEmulator` whose motor torque drives the plant's
 shoulder. The drive node opens the emulator's pty as its serial port (``link_path``, a symlink,
 or the pty path this node logs and publishes on ``rig_emulator/port``, std_msgs/String,
-transient local). Publishes the elbow on ``vision/joint_states`` (as the plant node does, until
-the vision node takes over) and the true state on ``sim/ground_truth``; it does not publish
-``joint_states``: the drive node does, from the encoder counts the emulator reports. Real time
-only: the serial line is. Once a second ``/diagnostics`` carries the emulated drive's
+transient local). Publishes the elbow on ``vision/joint_states`` as the camera and vision node
+would (as the plant node does, until the vision node takes over): sampled at ``elbow_rate_hz``
+and delivered ``elbow_latency_s`` later, stamped at the instant it was taken (defaults: the
+preset's camera), and the true state on ``sim/ground_truth`` at every step while somebody
+subscribes to it; it does not publish ``joint_states``: the drive node does, from the encoder
+counts the emulator reports. Real time only: the serial line is. Once a second ``/diagnostics`` carries the emulated drive's
 actuation delay (``fmtej_rig_emulator``: from each position answer to the next output command,
 p50/p90/max, :mod:`fmtej_sim.actuation`) and ``max_lateness_ms``, the most a request waited
 past the arrival of its last byte (the answers queued before it, and the serving thread's
@@ -17,6 +19,7 @@ stalls), ``behind_real_time_max_ms``, the most the plant lagged the wall clock i
 and ``dropped_real_time_s``, the plant time given up to stalls too long to catch up on.
 """
 
+import collections
 import sys
 import threading
 import time
@@ -81,8 +84,17 @@ class RigEmulatorNode(Node):
             self.declare_parameter(name, float(getattr(defaults, field)), ParameterDescriptor(
                 description=f'emulated motor {field}', **ro))
         gp = self.get_parameter
-        # The serial line is the shoulder's loop here, and the elbow is published at every
-        # step: the preset's own loop timing (fmtej_sim.loop) does not apply.
+        # The serial line is the shoulder's loop here and the camera's timing is the elbow's
+        # below: the preset's own loop timing (fmtej_sim.loop) does not apply.
+        camera = build_plant(preset_dict(gp('preset').value))
+        self.declare_parameter('elbow_rate_hz', camera.elbow_rate_hz, ParameterDescriptor(
+            description="the camera's frame rate: the elbow's sample rate (Hz; 0: every "
+                        "step; default the preset's)", **ro,
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=10000.0)]))
+        self.declare_parameter('elbow_latency_s', camera.elbow_latency_s, ParameterDescriptor(
+            description="from an elbow sample to its publication (s; default the preset's "
+                        'camera latency)', **ro,
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1.0)]))
         params = build_plant({**preset_dict(gp('preset').value), **loop_preset('ideal')})
         if params.arm.n != 2 or params.arm.active != (0,):
             raise ValueError('the rig emulator serves the 2-link rig: shoulder active, elbow '
@@ -96,6 +108,13 @@ class RigEmulatorNode(Node):
                                            link_path=gp('link_path').value or None).start()
         self._dt = 1.0 / gp('rate_hz').value
         self._pace = WallClockSteps(self._dt)
+        rate = float(gp('elbow_rate_hz').value)
+        self._elbow_period = 1.0 / rate if rate > 0.0 else 0.0
+        self._elbow_latency = float(gp('elbow_latency_s').value)
+        self._next_elbow = 0.0          # plant time (s) of the next elbow sample
+        self._elbows = collections.deque()  # (plant time s to publish at, JointState)
+        self._truth_check = 0           # steps until sim/ground_truth's readers are counted
+        self._truth_read = False
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self._elbow_pub = self.create_publisher(JointState, 'vision/joint_states',
                                                 qos_profile_sensor_data)
@@ -157,14 +176,25 @@ class RigEmulatorNode(Node):
             return
         for _ in range(due):
             applied = self._rig.step(self._dt)
-        stamp = self.get_clock().now().to_msg()
-        q, qd = self._plant.measure()
-        elbow = JointState(name=['elbow'], position=[q[1]], velocity=[qd[1]])
-        truth = JointState(name=list(JOINT_NAMES), position=list(self._plant.q),
-                           velocity=list(self._plant.qd), effort=[applied[0], 0.0])
-        for msg, pub in ((elbow, self._elbow_pub), (truth, self._truth_pub)):
-            msg.header.stamp = stamp
-            pub.publish(msg)
+        stamp, t = self.get_clock().now().to_msg(), self._plant.t
+        if t >= self._next_elbow - 1e-9:
+            # The camera's sample of now, published once its latency has passed.
+            self._next_elbow = max(self._next_elbow + self._elbow_period, t - 1e-9)
+            q, qd = self._plant.measure()
+            elbow = JointState(name=['elbow'], position=[q[1]], velocity=[qd[1]])
+            elbow.header.stamp = stamp
+            self._elbows.append((t + self._elbow_latency, elbow))
+        while self._elbows and self._elbows[0][0] <= t + 1e-9:
+            self._elbow_pub.publish(self._elbows.popleft()[1])
+        self._truth_check -= 1
+        if self._truth_check <= 0:      # looked up every 100 steps: a reader misses < 0.1 s
+            self._truth_check = 100
+            self._truth_read = self._truth_pub.get_subscription_count() > 0
+        if self._truth_read:
+            truth = JointState(name=list(JOINT_NAMES), position=list(self._plant.q),
+                               velocity=list(self._plant.qd), effort=[applied[0], 0.0])
+            truth.header.stamp = stamp
+            self._truth_pub.publish(truth)
 
     def _publish_diagnostics(self):
         """
