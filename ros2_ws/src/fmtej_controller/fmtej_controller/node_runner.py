@@ -132,6 +132,8 @@ def run_node(node_class, args=None):
     A ``ValueError`` from the node's construction (a bad parameter) ends the process with
     status 2 and its message, not a traceback. An error while it spins is a fault of the
     running node, not of its configuration: it propagates with its traceback (exit status 1).
+    A node that ends its own run with an ``exit_status`` attribute other than 0 (the plant
+    when lockstep gives up) exits with that status after the clean-up.
     """
     rclpy.init(args=args)
     node = None
@@ -156,6 +158,9 @@ def run_node(node_class, args=None):
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        status = getattr(node, 'exit_status', 0)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+    if status:
+        raise SystemExit(status)

@@ -269,38 +269,62 @@ DRAIN_S = 0.3
 
 
 SIM_TIME_LINE = re.compile(r'sim time ([0-9.]+) s of')
+LOCKSTEP_LINE = re.compile(r'(\d+) lockstep ticks, (\d+) answers, (\d+) lockstep timeouts')
+
+PROGRESS_TIMEOUT_S = 120.0
+"""Wall seconds without a new second of sim time from the plant (before its first: since the
+start) after which a run is called hung. No fixed cap on the run's length: on one core beside
+a busy process case 1 takes about 10 s of wall time per simulated second and still ends right;
+a lockstep plant gives up by itself after its ``lockstep_timeout_s``."""
 
 
-def _wait_for_plant(procs: Mapping[str, subprocess.Popen[str]], out: Path, wall: float,
-                    limit: float, duration: float, tick: Callable[[float], Any] | None,
-                    plant_log: IO[str]) -> None:
+class PlantFailed(RuntimeError):
+    """The plant ended its run with an error (lockstep gave up): the bag is closed but short."""
+
+    def __init__(self, message: str, bag: Path):
+        super().__init__(message)
+        self.bag = bag
+
+
+def lockstep_counts(plant_log: str) -> dict[str, int] | None:
+    """The plant's last lockstep counts (ticks, answers, timeouts) in its log, or None."""
+    found = LOCKSTEP_LINE.findall(plant_log)
+    if not found:
+        return None
+    return dict(zip(('ticks', 'answers', 'timeouts'), map(int, found[-1])))
+
+
+def _wait_for_plant(procs: Mapping[str, subprocess.Popen[str]], out: Path, duration: float,
+                    tick: Callable[[float], Any] | None, plant_log: IO[str]) -> None:
     """
     Wait for the plant to end its run; raise RuntimeError when another node dies first.
 
-    Also when the run takes longer than ``limit`` s. ``tick`` (a progress bar's) advances by
-    the simulated seconds the plant's log reports.
+    Also when the plant's log reports no new second of sim time for PROGRESS_TIMEOUT_S.
+    ``tick`` (a progress bar's) advances by the simulated seconds the plant's log reports.
     """
-    shown = 0.0
+    shown, progress = 0.0, time.monotonic()
     while procs['plant'].poll() is None:
         for name in set(procs) - {'plant'}:
             if procs[name].poll() is not None:
                 raise RuntimeError(f'{name} node exited ({procs[name].returncode}); '
                                    f'see {out / (name + ".log")}')
-        if time.monotonic() - wall > limit:
-            raise RuntimeError(f'the plant did not reach {duration:g} s of sim time in '
-                               f'{limit:g} s; see {out / "plant.log"}')
-        if tick is not None:
-            found = SIM_TIME_LINE.findall(plant_log.read())
-            if found and float(found[-1]) > shown:
+        found = SIM_TIME_LINE.findall(plant_log.read())
+        if found and float(found[-1]) > shown:
+            if tick is not None:
                 tick(float(found[-1]) - shown)
-                shown = float(found[-1])
+            shown, progress = float(found[-1]), time.monotonic()
+        elif time.monotonic() - progress > PROGRESS_TIMEOUT_S:
+            raise RuntimeError(f'the plant reported no progress for {PROGRESS_TIMEOUT_S:g} s '
+                               f'of wall time, at {shown:g} s of {duration:g} s of sim time: '
+                               f'hung; see {out / "plant.log"}')
         time.sleep(0.1)
 
 
 def run_graph(scenario: Scenario, controller: str, out: str | Path,
               control_rate_hz: float | None = None, time_scale: float | None = None,
               log: Callable[[str], object] = print, camera: Mapping[str, Any] | None = None,
-              domain: int | None = None, lockstep: bool = True, tf: bool = False) -> Path:
+              domain: int | None = None, lockstep: bool = True, tf: bool = False,
+              lockstep_timeout_s: float | None = None) -> Path:
     """
     Start plant, controller and recorder for a parsed scenario (:func:`fmtej_sim.scenario.parse`).
 
@@ -318,7 +342,9 @@ def run_graph(scenario: Scenario, controller: str, out: str | Path,
     controller's state in named fields), what RViz, Foxglove and PlotJuggler show.
     The nodes run on a ROS domain of their own (:func:`private_domain`; ``domain`` forces
     one). SIGINT, SIGTERM or SIGHUP stop the nodes (the recorder first, so the bag is closed)
-    and raise :class:`GraphStopped`; a repeated signal does not interrupt that.
+    and raise :class:`GraphStopped`; a repeated signal does not interrupt that. A plant that
+    ends with an error (its ``lockstep_timeout_s``, default the node's, passed without an
+    answer) raises :class:`PlantFailed` once the bag is closed.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -340,6 +366,8 @@ def run_graph(scenario: Scenario, controller: str, out: str | Path,
     params = graph_parameters(scenario, controller, control_rate_hz, time_scale, bag, camera,
                               lockstep)
     params['fmtej_plant']['stop_after_s'] = duration
+    if lockstep_timeout_s is not None:
+        params['fmtej_plant']['lockstep_timeout_s'] = float(lockstep_timeout_s)
     if tf:
         from fmtej_sim.recorder_node import VIEWER_TOPICS
         params['fmtej_recorder']['topics'] = list(params['fmtej_recorder']['topics']) + [
@@ -371,13 +399,10 @@ def run_graph(scenario: Scenario, controller: str, out: str | Path,
                     args + ['-r', 'joint_states:=robot/joint_states'], logs['state_publisher'],
                     env)
             procs['plant'] = start_node('fmtej_sim', 'plant_node', args, logs['plant'], env)
-            limit = 60.0 + 5.0 * duration / min(time_scale, 1.0)
             with progress_bar(duration, f'graph {controller}') as tick, \
                     open(out / 'plant.log') as plant_log:
-                _wait_for_plant(procs, out, wall, limit, duration, tick, plant_log)
-            if procs['plant'].returncode != 0:
-                raise RuntimeError(f'plant node exited ({procs["plant"].returncode}); see '
-                                   f'{out / "plant.log"}')
+                _wait_for_plant(procs, out, duration, tick, plant_log)
+            failed = procs['plant'].returncode != 0
             time.sleep(DRAIN_S)
         finally:
             shield()                 # a repeated signal must not cut the clean-up short
@@ -387,8 +412,18 @@ def run_graph(scenario: Scenario, controller: str, out: str | Path,
                     stop_process(procs[name])
             for handle in logs.values():
                 handle.close()
+    if failed:
+        raise PlantFailed(f'plant node exited ({procs["plant"].returncode}): '
+                          f'{_last_error(out / "plant.log")}; see {out / "plant.log"}', bag)
     log(f'graph ran {duration:g} s of sim time in {time.monotonic() - wall:.1f} s; bag {bag}')
     return bag
+
+
+def _last_error(path: Path) -> str:
+    """The last [ERROR] line of a node's log, or what its last line says."""
+    lines = path.read_text(errors='replace').splitlines()
+    errors = [line for line in lines if '[ERROR]' in line]
+    return (errors or lines or ['(an empty log)'])[-1].strip()
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -411,6 +446,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help='at most this many simulated seconds per wall second (default '
                         '1 in lockstep, where the plant also waits for every answer; 0.5 '
                         'without)')
+    parser.add_argument('--lockstep-timeout', type=float, metavar='S',
+                        help="wall seconds the plant waits for an answer before it stops the "
+                        "run with an error (default the plant node's lockstep_timeout_s)")
     parser.add_argument('--no-lockstep', action='store_true',
                         help='let the plant run on its wall-clock schedule whatever the '
                         "controller does (the loop then depends on the machine's load)")
@@ -458,13 +496,21 @@ def main(argv: Sequence[str] | None = None) -> int:
                 if not sep:
                     raise ScenarioError(f'--camera needs FIELD=VALUE, got {item!r}')
                 camera[key.strip()] = load_yaml(text, f'--camera {key.strip()}')
+        if args.lockstep_timeout is not None and not 0.01 <= args.lockstep_timeout <= 3600:
+            raise ScenarioError(f'--lockstep-timeout must lie in [0.01, 3600] s, got '
+                                f'{args.lockstep_timeout}')
         if args.time_scale is not None and not (args.time_scale > 0
                                                 and math.isfinite(args.time_scale)):
             raise ScenarioError(f'--time-scale must be a positive number, got '
                                 f'{args.time_scale}')
-        bag = run_graph(parsed, args.controller, args.out, args.control_rate,
-                        args.time_scale, camera=camera, domain=args.domain,
-                        lockstep=not args.no_lockstep, tf=args.tf)
+        failure = None
+        try:
+            bag = run_graph(parsed, args.controller, args.out, args.control_rate,
+                            args.time_scale, camera=camera, domain=args.domain,
+                            lockstep=not args.no_lockstep, tf=args.tf,
+                            lockstep_timeout_s=args.lockstep_timeout)
+        except PlantFailed as exc:      # analysed all the same: what there is, and why short
+            failure, bag = exc, exc.bag
     except GraphStopped as exc:
         print(f'fmtej-graph: {exc}: the nodes are stopped and the bag in {args.out} is closed',
               file=sys.stderr)
@@ -476,8 +522,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     status = analyze.main([str(bag), '--out', str(Path(args.out) / 'analysis'),
                            '--trajectory', scenario['trajectory'],
                            '--params', str(Path(args.out) / 'params.yaml')])
-    print(f'fmtej-graph: bag, params.yaml, node logs and analysis/ in {args.out}')
+    counts = _record_lockstep(Path(args.out))
+    print(f'fmtej-graph: bag, params.yaml, node logs and analysis/ in {args.out}'
+          + (f'; lockstep: {counts}' if counts else ''))
+    if failure is not None:
+        print(f'fmtej-graph: {failure}', file=sys.stderr)
+        return 3
     return status
+
+
+def _record_lockstep(out: Path) -> dict[str, int] | None:
+    """Add the plant's lockstep counts to the run's metrics.json (``lockstep``); return them."""
+    counts = lockstep_counts((out / 'plant.log').read_text(errors='replace'))
+    metrics = out / 'analysis' / 'bag' / 'metrics.json'
+    if counts is not None and metrics.exists():
+        record = json.loads(metrics.read_text())
+        record['lockstep'] = counts
+        metrics.write_text(json.dumps(record, indent=2) + '\n')
+    return counts
 
 
 if __name__ == '__main__':

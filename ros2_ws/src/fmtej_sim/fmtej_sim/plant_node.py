@@ -104,11 +104,12 @@ class PlantNode(Node):
             "tick on sim/lockstep and wait for the controller's answer to it on "
             "fmtej/state before stepping on, so the loop's delay is the modelled one "
             "whatever the machine's load; the controller runs with lockstep too", **ro))
-        self.declare_parameter('lockstep_timeout_s', 2.0, ParameterDescriptor(
-            description='wall-clock seconds to wait for an answer in lockstep; then the step '
-            'goes on with the last command, counted and reported (a dead controller must not '
-            'hang the simulation)', **ro,
-            floating_point_range=[FloatingPointRange(from_value=0.01, to_value=60.0)]))
+        self.declare_parameter('lockstep_timeout_s', 30.0, ParameterDescriptor(
+            description='wall-clock seconds to wait for the answer to a tick in lockstep, '
+            'not counting time this node itself did not run; then the run stops with an '
+            'error and exit status 3 (a lockstep run never steps on without its answer: '
+            'docs/graph.md)', **ro,
+            floating_point_range=[FloatingPointRange(from_value=0.01, to_value=3600.0)]))
         self.declare_parameter('publish_elbow', True, ParameterDescriptor(
             description='publish the elbow on vision/joint_states (false when the vision '
             'node measures it from camera/image_raw)', **ro))
@@ -152,6 +153,8 @@ class PlantNode(Node):
             raise ValueError('lockstep needs sim_time: a real-time plant cannot wait')
         self._lockstep_timeout = float(gp('lockstep_timeout_s').value)
         self._waiting = None            # (tick number, wall time s) of the open tick
+        self._last_call = time.monotonic()  # wall time s of the last step callback
+        self.exit_status = 0            # run_node's exit status: 3 when lockstep gave up
         self._ticks = self._answers = self._timeouts = 0
         self._started = False
         self._newest = {'shoulder': -1, 'elbow': -1}    # stamps (ns) of the last deliveries
@@ -222,7 +225,11 @@ class PlantNode(Node):
                                    'commanded', throttle_duration_sec=1.0)
             return
         if tick != self._waiting[0]:
-            return                      # a late answer to an earlier tick (after a timeout)
+            return                      # not the open tick's (the run stops at a timeout)
+        waited = time.monotonic() - self._waiting[1]
+        if waited > 1.0:
+            self.get_logger().info(f'the answer to tick {tick:.0f} came after {waited:.2f} s '
+                                   'of wall time')
         self._answers += 1
         self._waiting = None
         if commanded:
@@ -242,9 +249,10 @@ class PlantNode(Node):
         if self._lockstep:
             values.update(lockstep_ticks=self._ticks, lockstep_answers=self._answers,
                           lockstep_timeouts=self._timeouts)
-        level = DiagnosticStatus.WARN if self._timeouts else None
+        level = DiagnosticStatus.ERROR if self._timeouts else None
         self._diag_pub.publish(diagnostics_message(
-            self, 'fmtej_plant', 'running' if self._waiting_for <= 0 else 'waiting for the graph',
+            self, 'fmtej_plant', 'lockstep: no answer, stopped' if self._timeouts else
+            'running' if self._waiting_for <= 0 else 'waiting for the graph',
             values, level))
 
     def _stamp(self):
@@ -278,18 +286,12 @@ class PlantNode(Node):
         return True
 
     def _step(self):
+        now = time.monotonic()
+        gap, self._last_call = now - self._last_call, now
         if not self._ready():
             return
-        if self._waiting is not None:               # lockstep: the open tick's answer
-            waited = time.monotonic() - self._waiting[1]
-            if waited < self._lockstep_timeout:
-                return
-            self._timeouts += 1
-            self.get_logger().warn(
-                f'no answer to the tick at {self._plant.t:.3f} s within '
-                f'{self._lockstep_timeout:g} s of wall time: stepping on with the last '
-                f'command ({self._timeouts} so far)', throttle_duration_sec=1.0)
-            self._waiting = None
+        if self._waiting is not None and not self._answered(now, gap):
+            return
         if not self._started:
             # The samples of t = 0, before the first step: the offline runner's first tick.
             self._started = True
@@ -300,6 +302,50 @@ class PlantNode(Node):
         for _ in range(1 if self._pace is None else self._pace.due()):
             if not self._advance():
                 return
+
+    def _answered(self, now, gap):
+        """
+        Lockstep: True once the open tick has its answer; gives up after the timeout.
+
+        The answers already queued are taken first (the executor may hand this timer its turn
+        before the subscription's), and time this node itself did not run (``gap``: a stall
+        longer than a second since the previous callback) does not count as the controller's.
+        """
+        sub = self._command_sub
+        with sub.handle:
+            while self._waiting is not None:
+                taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                if taken is None:
+                    break
+                self._on_answer(taken[0])
+        if self._waiting is None:
+            return True
+        if gap > 1.0:
+            self._waiting = (self._waiting[0], self._waiting[1] + gap)
+        if now - self._waiting[1] < self._lockstep_timeout:
+            return False
+        self._timeouts += 1
+        self.get_logger().error(
+            f'no answer to tick {self._waiting[0]} (sim time {self._plant.t:.3f} s) on '
+            f'fmtej/state within {self._lockstep_timeout:g} s of wall time: the controller '
+            'did not answer; stopping the run, which would no longer be the modelled loop '
+            f'({self._lockstep_summary()})')
+        self._end(3)
+        return False
+
+    def _lockstep_summary(self):
+        """The lockstep counts as fmtej-graph reads them from the log (graph.LOCKSTEP_LINE)."""
+        return (f'{self._ticks} lockstep ticks, {self._answers} answers, {self._timeouts} '
+                'lockstep timeouts')
+
+    def _end(self, status=0):
+        """Stop stepping, report, and shut the node down after a moment with ``status``."""
+        self.exit_status = status
+        self._publish_diagnostics()
+        self._timer.cancel()
+        # A moment for the last messages to leave before the node goes.
+        self.create_timer(0.2, lambda: rclpy.try_shutdown(context=self.context),
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _advance(self):
         """One plant step and its publications; False once the run has stopped."""
@@ -317,13 +363,9 @@ class PlantNode(Node):
             self._truth_pub.publish(truth)
             self.get_logger().info(f'reached stop_after_s = {self._stop_after:g} s after '
                                    f'{self._commands_received} commands'
-                                   + (f', {self._timeouts} lockstep timeouts'
+                                   + (f', {self._lockstep_summary()}'
                                       if self._lockstep else '') + ': stopping')
-            self._publish_diagnostics()
-            self._timer.cancel()
-            # A moment for the last messages to leave before the node goes.
-            self.create_timer(0.2, lambda: rclpy.try_shutdown(context=self.context),
-                              clock=Clock(clock_type=ClockType.STEADY_TIME))
+            self._end()
             return False
         self._publish_now(applied)
         return True
