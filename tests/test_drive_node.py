@@ -39,9 +39,13 @@ class Harness:
         self.drive = self.emulator.drive
         self.context = Context()
         rclpy.init(context=self.context)
+        # min_rate_fraction 0: the emulator's thread, the test's loop and the node share one
+        # process (one GIL) here, and the cycle runs at 36-100 Hz of the 100 asked for,
+        # depending on the machine's load; the pace watch has a test of its own at 20 Hz.
         overrides = dict(port=self.emulator.path, rate_hz=100.0, reply_timeout_s=0.05,
                          command_timeout_s=0.2, joint_offset_rad=-0.68, slow_query_every=5,
-                         home_file=str(tmp_path / 'shoulder_home.yaml'))
+                         home_file=str(tmp_path / 'shoulder_home.yaml'),
+                         min_rate_fraction=0.0)
         overrides.update(params)
         self.node = DriveNode(context=self.context, parameter_overrides=[
             Parameter(k, value=v) for k, v in overrides.items()])
@@ -410,6 +414,53 @@ def test_a_line_stall_neither_holds_up_the_executor_nor_keeps_the_output(tmp_pat
         assert 'U0' in sent and sent[-1] == u, sent
         assert u in sent[sent.index('U0'):], 'the command resumes after the stall cycle'
         assert any(kv.key == 'stalls' and kv.value == '1' for kv in h.node.diagnostics().values)
+    finally:
+        h.close()
+
+
+def test_a_cycle_that_falls_behind_zeroes_the_output_until_its_rate_is_back(tmp_path):
+    """Issue #24: a 20 Hz cycle slowed to under 10 Hz (each reading 100 ms late, as a machine
+    too busy for the serial thread makes it) is a fault: zero output, /diagnostics WARN naming
+    the measured rate, ERROR after 2 s; the command resumes only once the rate has been back
+    for pace_recover_s. (20 Hz: what this one-process harness holds also on a loaded machine.)"""
+    h = Harness(tmp_path, rate_hz=20.0, min_rate_fraction=0.8, pace_window_s=1.0,
+                pace_recover_s=1.0)
+    d = h.drive
+    try:
+        h.node.trigger_configure()
+        h.node.trigger_activate()
+        h.spin_until(lambda: d.u_value == _u_for(TAU), 5.0, command=TAU)
+        h.spin(1.5, command=TAU)
+        status = h.node.diagnostics()
+        assert status.level == DiagnosticStatus.OK, status   # not behind
+        cycle = h.node._cycle
+        read = cycle.read
+
+        def slow_read():
+            time.sleep(0.1)
+            return read()
+        cycle.read = slow_read
+        slowed = time.monotonic()
+        h.spin_until(lambda: d.u_value == 0, 3.0, command=TAU)
+        noticed = time.monotonic() - slowed
+        status = h.node.diagnostics()
+        assert status.level == DiagnosticStatus.WARN, status
+        assert 'falling behind' in status.message and 'Hz' in status.message, status.message
+        rate = float(status.message.split('falling behind: ')[1].split(' Hz')[0])
+        assert rate < 16.0, status.message
+        h.spin(2.2, command=TAU)
+        assert d.u_value == 0, 'torque while behind'
+        assert h.node.diagnostics().level == DiagnosticStatus.ERROR
+        cycle.read = read
+        back = time.monotonic()
+        h.spin_until(lambda: d.u_value == _u_for(TAU), 3.0, command=TAU)
+        resumed = time.monotonic() - back
+        print(f'behind noticed {noticed:.2f} s after the slow-down ({status.message}); torque '
+              f'back {resumed:.2f} s after the rate')
+        assert resumed >= 1.0                  # pace_recover_s of clean cycles first
+        h.spin(0.3, command=TAU)
+        assert h.node.diagnostics().level == DiagnosticStatus.OK
+        assert h.state == 'active'
     finally:
         h.close()
 

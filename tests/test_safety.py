@@ -1,12 +1,13 @@
-"""The shoulder's soft limits and the e-stop latch without ROS (fmtej_controller.safety), and
-the limits read from the URDF, their one source (issue #15, item 3)."""
+"""The shoulder's soft limits, the e-stop latch and the pace watch without ROS
+(fmtej_controller.safety), and the limits read from the URDF, their one source (issue #15,
+item 3; the pace watch: issue #24, item 4)."""
 
 from pathlib import Path
 
 import pytest
 
 from fmtej_controller.rig import rig_shoulder_limits, shoulder_limits_from_urdf, UrdfError
-from fmtej_controller.safety import EStop, JointLimits, LimitsError, limited_torque
+from fmtej_controller.safety import EStop, JointLimits, LimitsError, limited_torque, PaceWatch
 
 URDF = (Path(__file__).resolve().parents[1] / 'ros2_ws' / 'src' / 'fmtej_controller' / 'urdf'
         / 'fmtej_arm.urdf')
@@ -52,3 +53,64 @@ def test_the_rig_limits_are_the_urdfs_shoulder_limit():
     assert (limits.lower, limits.upper) == (-1.0, 2.0)
     with pytest.raises(UrdfError, match='shoulder limit'):
         shoulder_limits_from_urdf(text.replace('velocity="44.1"', 'velocity="0"', 1))
+
+
+def _paced(watch, t, until, period):
+    """Events every ``period`` s from ``t`` to ``until``, each judged; [(t, behind, level)]."""
+    out = []
+    while t < until - 1e-9:
+        t += period
+        watch.event(t)
+        out.append((t, watch.check(t), watch.level(t)))
+    return out
+
+
+def test_a_pace_that_falls_below_the_bound_is_behind_until_it_has_been_back_for_recover_s():
+    watch = PaceWatch(100.0, 0.8, window_s=2.0, recover_s=0.5, error_after_s=2.0)
+    watch.reset(0.0)
+    steady = _paced(watch, 0.0, 3.0, 0.01)
+    assert not any(b for _, b, _ in steady)           # 100 Hz: never behind
+    slow = _paced(watch, 3.0, 7.0, 0.02)              # 50 Hz
+    behind = [t for t, b, _ in slow if b]
+    # Over a 2 s window the rate is 100 - 25 x (s into the slow-down): under 80 after 0.8 s.
+    assert behind and 3.78 < behind[0] < 3.9, behind[:1]
+    assert all(b for t, b, _ in slow if t >= behind[0])      # latched while slow
+    assert [lv for t, _, lv in slow if t < behind[0] + 1.99][-1] == 'warn'
+    assert slow[-1][2] == 'error'                            # behind for over 2 s
+    assert 48.0 <= float(watch.reason.split(' Hz')[0]) <= 52.0, watch.reason   # the 50 Hz
+    assert 'under 80 Hz' in watch.reason, watch.reason
+    back = _paced(watch, 7.0, 9.0, 0.01)
+    cleared = [t for t, b, _ in back if not b]
+    # Judged over the last 0.5 s the rate is above 80 Hz 0.3 s after (100 x 0.3 + 50 x 0.2
+    # events), and must stay so for 0.5 s more.
+    assert cleared and 7.75 < cleared[0] < 7.85, cleared[:1]
+    assert all(not b for t, b, _ in back if t >= cleared[0])
+    assert back[-1][2] == 'ok'
+
+
+def test_a_fresh_start_is_not_behind_and_repeated_long_gaps_are():
+    watch = PaceWatch(100.0, 0.0, window_s=2.0, max_gap_s=0.1, max_gaps=2, recover_s=0.5)
+    watch.reset(None)                                   # judged from the first event on
+    watch.event(5.0)
+    assert not watch.check(5.0) and not watch.check(5.3)     # not judged in the first 0.5 s
+    t = 5.0
+    for gap in (0.15, 0.01, 0.2):                       # two long gaps: allowed
+        t += gap
+        watch.event(t)
+        assert not watch.check(t)
+    t += 0.3                                            # a third within 2 s: behind
+    watch.event(t)
+    assert watch.check(t) and '3 gaps over 0.1 s' in watch.reason, watch.reason
+    # No gap, only the time since the last event, counts too: a loop that stopped is behind.
+    quiet = PaceWatch(100.0, 0.0, window_s=1.0, max_gap_s=0.1, max_gaps=0, recover_s=0.5)
+    quiet.reset(0.0)
+    _paced(quiet, 0.0, 1.0, 0.01)
+    assert not quiet.check(1.05) and quiet.check(1.2)
+
+
+@pytest.mark.parametrize('kwargs', [dict(nominal_hz=0.0), dict(min_fraction=1.0),
+                                    dict(window_s=0.0), dict(max_gaps=-1),
+                                    dict(recover_s=0.0)])
+def test_a_pace_watch_that_cannot_work_is_refused(kwargs):
+    with pytest.raises(ValueError):
+        PaceWatch(**{'nominal_hz': 100.0, **kwargs})

@@ -14,7 +14,11 @@ A lifecycle node (demos ``lifecycle_py`` idiom) and a thin adapter over
   ``effort_controller/commands`` torque into the motor command (clamped to the torque and
   current limits). No command for ``command_timeout_s``: zero output, and the node says so.
   A reply that took longer than ``reply_timeout_s`` (a stall of the line, answered by the
-  retry) makes that cycle's command zero, with a warning and a count on ``/diagnostics``;
+  retry) makes that cycle's command zero, with a warning and a count on ``/diagnostics``.
+  A cycle that falls behind (:class:`fmtej_controller.safety.PaceWatch`: under
+  ``min_rate_fraction`` x ``rate_hz`` over ``pace_window_s``, as a machine too busy for the
+  serial thread makes it) commands zero until the rate has been back for ``pace_recover_s``:
+  ``/diagnostics`` says so with the measured rate, WARN, then ERROR after 2 s;
 - deactivate: zero output, disable; cleanup: close the port; shutdown (and destroying the node)
   always leaves the motor disabled when the drive can still be reached;
 - faults: a reply timeout is retried once; a second one, an error answer, garbage or a port
@@ -65,7 +69,8 @@ from fmtej_controller.faulhaber import (decode_status, DriveConfigError, DriveCy
 from fmtej_controller.node_runner import declare_parameters, effort_command, run_node
 from fmtej_controller.parameters import parameter_specs
 from fmtej_controller.rig import rig_shoulder_limits
-from fmtej_controller.safety import EStop, limited_torque, LimitsError, shoulder_limits
+from fmtej_controller.safety import (EStop, limited_torque, LimitsError, PaceWatch,
+                                     shoulder_limits)
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
@@ -116,6 +121,16 @@ class DriveNode(LifecycleNode):
         self.declare_parameter('rate_hz', 100.0, ParameterDescriptor(
             description='cycle rate (Hz); bounded by the serial round trips, docs/drive.md',
             **ro, floating_point_range=_frange(1.0, 2000.0)))
+        self.declare_parameter('min_rate_fraction', 0.8, ParameterDescriptor(
+            description='the cycle falls behind (zero output until it is back) below this '
+                        'fraction of rate_hz over pace_window_s; 0: never', **ro,
+            floating_point_range=_frange(0.0, 0.99)))
+        self.declare_parameter('pace_window_s', 2.0, ParameterDescriptor(
+            description='the span (s) over which the cycle rate is judged', **ro,
+            floating_point_range=_frange(0.1, 60.0)))
+        self.declare_parameter('pace_recover_s', 0.5, ParameterDescriptor(
+            description='the rate must be back for this long (s) before torque resumes', **ro,
+            floating_point_range=_frange(0.05, 60.0)))
         self.declare_parameter('command_timeout_s', 0.1, ParameterDescriptor(
             description='no effort command for this long: zero output (s)',
             floating_point_range=_frange(1e-3, 10.0)))
@@ -183,6 +198,7 @@ class DriveNode(LifecycleNode):
         self._home = None             # the HomeRecord in use, None: joint_offset_rad
         self._home_mismatch = None    # why the encoder and the camera disagree, if they do
         self._estop = EStop()
+        self._pace = None             # the cycle's PaceWatch, from activate on
         self._disabled_by_estop = False
         self._limited = None          # why the last torque was zeroed by a soft limit, if it was
         self._port = None
@@ -356,6 +372,11 @@ class DriveNode(LifecycleNode):
         self._timed_out = True
         self._count = self._window_cycles = 0
         self._window_start = time.monotonic()
+        gp = self.get_parameter
+        self._pace = PaceWatch(gp('rate_hz').value, gp('min_rate_fraction').value,
+                               window_s=gp('pace_window_s').value,
+                               recover_s=gp('pace_recover_s').value)
+        self._pace.reset(None)           # judged from the first cycle on
         self._cycle.client.stats.take_rtts()
         self._every = int(self.get_parameter('slow_query_every').value)
         self._send_on_command = bool(self.get_parameter('send_on_command').value)
@@ -589,7 +610,8 @@ class DriveNode(LifecycleNode):
     def _send_new(self):
         """send_on_command: the command that just arrived, on the newest reading."""
         reading = self._reading
-        if reading is not None and not self._estop.engaged and not self._disabled_by_estop:
+        if (reading is not None and not self._estop.engaged and not self._disabled_by_estop
+                and not self._pace.behind):
             self._send_checked(reading)
 
     def _stall(self, what):
@@ -626,6 +648,20 @@ class DriveNode(LifecycleNode):
             self._status = 'active'
         self._timed_out = False
         return command
+
+    def _behind(self):
+        """This cycle counted and the pace judged: True while the cycle is behind."""
+        now = time.monotonic()
+        was = self._pace.behind
+        self._pace.event(now)
+        behind = self._pace.check(now)
+        if behind and not was:
+            self.get_logger().error(f'the cycle falls behind: {self._pace.reason}: zero output '
+                                    'until the rate is back')
+        elif was and not behind:
+            self.get_logger().warn(f'the cycle rate is back ({self._pace.rate_hz:.1f} Hz over '
+                                   f'the last {self._pace.recover_s:g} s): torque resumes')
+        return behind
 
     def _cycle_once(self):
         reading = self._read_and_send()
@@ -665,10 +701,11 @@ class DriveNode(LifecycleNode):
         stalled = stats.retries > retries
         if stalled:
             self._stall('a reading')
+        behind = self._behind()
         # With send_on_command the command went out when it arrived; the cycle sends only
         # when none did since the last cycle (the timeout's zero, or a first command).
-        if stalled or not (self._send_on_command and self._sent):
-            self._send_checked(reading, zero=stalled)
+        if stalled or behind or not (self._send_on_command and self._sent):
+            self._send_checked(reading, zero=stalled or behind)
         self._sent = False
         return reading
 
@@ -710,13 +747,18 @@ class DriveNode(LifecycleNode):
                        KeyValue(key='status', value=','.join(decode_status(self._ost))
                                 or 'none')]
         message = self._status
-        if self._fault or self._estop.engaged:
+        pace = self._pace.level(now) if self._pace is not None else 'ok'
+        if pace != 'ok':
+            values.append(KeyValue(key='behind', value=self._pace.reason))
+            message = (f'falling behind: {self._pace.reason}: zero output until the rate is '
+                       'back')
+        if self._fault or self._estop.engaged or pace == 'error':
             level = DiagnosticStatus.ERROR
             if self._estop.engaged:
                 message = (f'{self._estop.reason}: drive '
                            f'{"disabled" if self._disabled_by_estop else "being disabled"}, '
                            'commands ignored; reset with ~/reset_estop')
-        elif (self._status == 'active' and self._limited is None
+        elif (self._status == 'active' and self._limited is None and pace == 'ok'
               and self._home_mismatch is None):
             level = DiagnosticStatus.OK
         else:

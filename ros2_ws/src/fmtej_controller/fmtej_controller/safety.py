@@ -8,6 +8,8 @@ What keeps the shoulder's motor safe whatever the controller asks (pure, no ROS;
   drive cycle on the drive's own reading: it stops the motor pushing, it does not brake.
 - :class:`EStop`: an emergency stop that latches. Engaged from any source, it stays engaged
   until it is reset explicitly; the drive node disables the drive at its next cycle.
+- :class:`PaceWatch`: a loop that falls behind its rate (the drive's cycle, the controller's
+  law steps) is a fault: zero torque until the pace is back.
 """
 
 from dataclasses import dataclass
@@ -102,3 +104,103 @@ class EStop:
         """Release it; True when it was engaged."""
         was, self.engaged, self.reason = self.engaged, False, ''
         return was
+
+
+class PaceWatch:
+    """
+    Falling behind as a fault, not a drift (issue #24, item 4): a loop's events (the drive's
+    cycles, the controller's law steps) at the times :meth:`event` is told, judged by
+    :meth:`check`.
+
+    Behind when, over the last ``window_s``, the events' rate is under ``min_fraction`` x
+    ``nominal_hz``, or more than ``max_gaps`` gaps between events (or since the last) exceed
+    ``max_gap_s``. From the first check that finds it, :attr:`behind` is True (the caller sends
+    zero torque) and :meth:`level` is ``'warn'``, ``'error'`` once it has lasted
+    ``error_after_s``. While behind, the pace is judged over the last ``recover_s``; it clears
+    once that judgement has found it clean (no such gap, the rate above the bound) for
+    ``recover_s`` on end, and the judgement then starts afresh from that span. The first judgement
+    comes ``min(window_s, recover_s)`` after :meth:`reset` (a fresh start is not behind).
+    Times are in seconds of any one clock.
+    """
+
+    def __init__(self, nominal_hz: float, min_fraction: float = 0.0, window_s: float = 2.0,
+                 max_gap_s: float = math.inf, max_gaps: int = 0, recover_s: float = 1.0,
+                 error_after_s: float = 2.0) -> None:
+        if not (nominal_hz > 0.0 and 0.0 <= min_fraction < 1.0 and window_s > 0.0
+                and max_gap_s > 0.0 and max_gaps >= 0 and recover_s > 0.0
+                and error_after_s >= 0.0):
+            raise ValueError('PaceWatch needs nominal_hz > 0, 0 <= min_fraction < 1, '
+                             'window_s, max_gap_s, recover_s > 0, max_gaps, error_after_s >= 0')
+        self.nominal_hz, self.min_fraction = float(nominal_hz), float(min_fraction)
+        self.window_s, self.max_gap_s, self.max_gaps = float(window_s), float(max_gap_s), max_gaps
+        self.recover_s, self.error_after_s = float(recover_s), float(error_after_s)
+        self.reset(None)
+
+    def reset(self, now: float | None) -> None:
+        """Forget the events; judge again from ``now`` (None: from the first event)."""
+        self._times: list[float] = []
+        self._start = now
+        self._behind_since: float | None = None
+        self._bad_at = math.nan     # the last check that found the pace behind
+        self.rate_hz = math.nan     # the events' rate (1/s) over the last judged span
+        self.reason = ''            # why it is behind, with the measured figures
+
+    @property
+    def behind(self) -> bool:
+        return self._behind_since is not None
+
+    def event(self, now: float) -> None:
+        """One event (a cycle, a law step) at ``now``."""
+        if self._start is None:
+            self._start = now
+        self._times.append(now)
+        horizon = now - max(self.window_s, self.recover_s)
+        drop = 0
+        while drop + 1 < len(self._times) and self._times[drop + 1] <= horizon:
+            drop += 1           # the newest event before the horizon stays: its gap counts
+        del self._times[:drop]
+
+    def _fault(self, now: float, span: float) -> str | None:
+        """Why the pace over the last ``span`` s (or since the start) is behind, or None."""
+        span = min(span, now - self._start)
+        since = now - span
+        inside = [t for t in self._times if t > since]
+        self.rate_hz = len(inside) / span
+        bound = self.min_fraction * self.nominal_hz
+        if self.rate_hz < bound:
+            return (f'{self.rate_hz:.1f} Hz over the last {span:.2f} s, under {bound:g} Hz '
+                    f'({self.min_fraction:g} x the nominal {self.nominal_hz:g} Hz)')
+        edges = [t for t in self._times if t <= since][-1:] + inside + [now]
+        if len(edges) < 2:
+            return None
+        gaps = [b - a for a, b in zip(edges, edges[1:]) if b > since]
+        long = [g for g in gaps if g > self.max_gap_s]
+        if len(long) > self.max_gaps:
+            return (f'{len(long)} gaps over {self.max_gap_s:g} s in the last {span:.2f} s '
+                    f'(longest {max(long):.3f} s; {self.rate_hz:.1f} Hz)')
+        return None
+
+    def check(self, now: float) -> bool:
+        """Judge the pace at ``now``; return :attr:`behind`."""
+        if self._start is None or now - self._start < min(self.window_s, self.recover_s):
+            return self.behind
+        if self._behind_since is None:
+            reason = self._fault(now, self.window_s)
+            if reason is not None:
+                self._behind_since = self._bad_at = now
+                self.reason = reason
+            return self.behind
+        reason = self._fault(now, self.recover_s)
+        if reason is not None:
+            self._bad_at, self.reason = now, reason
+        elif now - self._bad_at >= self.recover_s:
+            kept, rate = [t for t in self._times if t > now - self.recover_s], self.rate_hz
+            self.reset(now - self.recover_s)
+            self._times, self.rate_hz = kept, rate
+        return self.behind
+
+    def level(self, now: float) -> str:
+        """``'ok'``, ``'warn'`` (behind) or ``'error'`` (behind for ``error_after_s``)."""
+        if self._behind_since is None:
+            return 'ok'
+        return 'error' if now - self._behind_since >= self.error_after_s else 'warn'
