@@ -2,6 +2,7 @@
 watchdog and the reference, against a real law on the Table-5 arm."""
 
 import math
+import re
 
 import pytest
 
@@ -9,7 +10,8 @@ from fmtej_controller.arm import forward_kinematics, uniform_arm
 from fmtej_controller.laws import law_config, TaskSpaceController
 from fmtej_controller.safety import JointLimits
 from fmtej_controller.sampling import SampledController
-from fmtej_controller.supervisor import LockstepTicks, ReferenceSource, Supervisor, TimingStats
+from fmtej_controller.supervisor import (law_step_pace, LockstepTicks, ReferenceSource,
+                                         Supervisor, TimingStats)
 from fmtej_controller.trajectories import PAPER_TRAJECTORIES
 
 from clocks import ManualClock
@@ -19,13 +21,13 @@ Q = [-0.68, 1.57]
 STALE = 0.05
 
 
-def make(trajectory='case2', lockstep=False, limits=None):
+def make(trajectory='case2', lockstep=False, limits=None, pace=None):
     clock, steady = ManualClock(100.0), ManualClock(5.0)
     law = TaskSpaceController(ARM, law_config('fmtej', dt=0.001))
     sampled = SampledController(law, 0.001)
     ref = ReferenceSource(PAPER_TRAJECTORIES[trajectory]() if trajectory else None, ARM)
     sup = Supervisor(sampled, ref, ('shoulder', 'elbow'), clock, steady, STALE, 10.0,
-                     lockstep=lockstep, limits=limits)
+                     lockstep=lockstep, limits=limits, pace=pace)
     return sup, clock, steady
 
 
@@ -221,3 +223,40 @@ def test_a_torque_the_soft_limit_zeroes_winds_up_neither_the_integral_nor_the_ob
     assert tau == 0.0
     assert integral == [0.0] and tau_prev == [0.0] and memory == [0.0]
     assert acting == [0.0]
+
+
+def test_law_steps_that_repeatedly_come_later_than_the_stale_timeout_hold_until_back():
+    """Issue #24: one gap over the stale timeout is the stale rule's; three within 2 s are a
+    loop that cannot keep up: every tick holds (zero torque, the figures in the status),
+    'warn' then 'error' after 2 s, and the law steps again once the last second has held no
+    long gap for a second."""
+    sup, clock, steady = make(pace=law_step_pace(STALE, 1000.0))
+
+    def run(until, period):
+        """Sample and tick every ``period`` s until ``until``; [(t, law stepped, zero)]."""
+        out = []
+        while clock.t < until - 1e-9:
+            clock.t += period
+            steady.t += period
+            sample(sup, clock, clock.t)
+            result = sup.tick(clock.t)
+            out.append((clock.t, result.out is not None, result.zero))
+        return out
+
+    clock.t -= 0.01
+    steady_run = run(102.0, 0.01)
+    assert all(stepped for _, stepped, _ in steady_run)          # 100 Hz: every sample steps
+    assert sup.pace_level == 'ok'
+    late = run(105.0, 0.08)              # every law step 80 ms after the last: over 50 ms
+    # A step over one long gap is refused (its dt: the stale rule), the next is a first step;
+    # at the third long gap within 2 s the loop is behind and no sample steps the law.
+    stepped = [t for t, s, _ in late if s]
+    assert stepped and max(stepped) < 102.24 + 1e-6, stepped
+    assert re.search(r'falling behind: \d+ gaps over 0.05 s', sup.status), sup.status
+    assert sup.pace_level == 'error' and sup.last_tau is None    # behind for over 2 s
+    assert any(zero for _, _, zero in late)
+    back = run(108.0, 0.01)
+    resumed = [t for t, s, _ in back if s]
+    assert resumed and 2.0 <= resumed[0] - 105.0 < 2.05, resumed[:1]
+    assert all(s for t, s, _ in back if t >= resumed[0]) and sup.pace_level == 'ok'
+    assert sup.status == 'running'

@@ -42,8 +42,8 @@ from fmtej_controller.rig import rig_arm_fields
 from fmtej_controller.safety import shoulder_limits
 from fmtej_controller.sampling import (input_report, InputGuard, ns_to_time,
                                        SampledController, stamp_to_ns)
-from fmtej_controller.supervisor import (LockstepTicks, ReferenceSource, Supervisor,
-                                         TimingStats)
+from fmtej_controller.supervisor import (law_step_pace, LockstepTicks, ReferenceSource,
+                                         Supervisor, TimingStats)
 from fmtej_controller.trajectories import PAPER_TRAJECTORIES
 from fmtej_interfaces.msg import ControllerState
 from geometry_msgs.msg import PointStamped
@@ -157,7 +157,9 @@ class ControllerNode(Node):
                                setpoint_rate=gp('setpoint_rate').value,
                                lockstep=self._lockstep,
                                limits=shoulder_limits(gp('position_limits_rad').value,
-                                                      gp('velocity_limit_radps').value))
+                                                      gp('velocity_limit_radps').value),
+                               pace=None if self._lockstep else law_step_pace(
+                                   gp('stale_timeout_s').value, 1.0 / self._period))
         # Live parameter changes from here on (every parameter is declared by now).
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
@@ -201,6 +203,8 @@ class ControllerNode(Node):
 
     def _apply(self, params):
         self._sup.stale_timeout = self.get_parameter('stale_timeout_s').value
+        if self._sup.pace is not None:
+            self._sup.pace.max_gap_s = self._sup.stale_timeout
         if self._quiet is not None:
             self._quiet.timer_period_ns = round(self._sup.stale_timeout * 1e9)
         self._sup.setpoint_rate = self.get_parameter('setpoint_rate').value
@@ -425,7 +429,8 @@ class ControllerNode(Node):
                   **self._timing.summary(1.0 / self._period), **inputs}
         self._diag_pub.publish(diagnostics_message(
             self, 'fmtej_controller', message, values,
-            DiagnosticStatus.OK if ok else DiagnosticStatus.WARN))
+            DiagnosticStatus.OK if ok else DiagnosticStatus.ERROR
+            if self._sup.pace_level == 'error' else DiagnosticStatus.WARN))
 
 
 def main(args=None):

@@ -117,7 +117,7 @@ class PaceWatch:
     ``max_gap_s``. From the first check that finds it, :attr:`behind` is True (the caller sends
     zero torque) and :meth:`level` is ``'warn'``, ``'error'`` once it has lasted
     ``error_after_s``. While behind, the pace is judged over the last ``recover_s``; it clears
-    once that judgement has found it clean (no such gap, the rate above the bound) for
+    once that judgement has found it clean (not one such gap, the rate above the bound) for
     ``recover_s`` on end, and the judgement then starts afresh from that span. The first judgement
     comes ``min(window_s, recover_s)`` after :meth:`reset` (a fresh start is not behind).
     Times are in seconds of any one clock.
@@ -160,7 +160,7 @@ class PaceWatch:
             drop += 1           # the newest event before the horizon stays: its gap counts
         del self._times[:drop]
 
-    def _fault(self, now: float, span: float) -> str | None:
+    def _fault(self, now: float, span: float, max_gaps: int) -> str | None:
         """Why the pace over the last ``span`` s (or since the start) is behind, or None."""
         span = min(span, now - self._start)
         since = now - span
@@ -175,7 +175,7 @@ class PaceWatch:
             return None
         gaps = [b - a for a, b in zip(edges, edges[1:]) if b > since]
         long = [g for g in gaps if g > self.max_gap_s]
-        if len(long) > self.max_gaps:
+        if len(long) > max_gaps:
             return (f'{len(long)} gaps over {self.max_gap_s:g} s in the last {span:.2f} s '
                     f'(longest {max(long):.3f} s; {self.rate_hz:.1f} Hz)')
         return None
@@ -185,12 +185,12 @@ class PaceWatch:
         if self._start is None or now - self._start < min(self.window_s, self.recover_s):
             return self.behind
         if self._behind_since is None:
-            reason = self._fault(now, self.window_s)
+            reason = self._fault(now, self.window_s, self.max_gaps)
             if reason is not None:
                 self._behind_since = self._bad_at = now
                 self.reason = reason
             return self.behind
-        reason = self._fault(now, self.recover_s)
+        reason = self._fault(now, self.recover_s, 0)
         if reason is not None:
             self._bad_at, self.reason = now, reason
         elif now - self._bad_at >= self.recover_s:

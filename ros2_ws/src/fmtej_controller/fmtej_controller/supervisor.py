@@ -27,7 +27,7 @@ from typing import Any, Callable, NamedTuple
 
 from fmtej_controller.arm import task_position
 from fmtej_controller.laws import MeasurementError
-from fmtej_controller.safety import at_limit, JointLimits, limited_torque
+from fmtej_controller.safety import at_limit, JointLimits, limited_torque, PaceWatch
 from fmtej_controller.sampling import ns_to_time, SampleRefused
 from fmtej_controller.trajectories import (Constant, ExponentialStep, TaskTrajectory, Vector)
 import numpy as np
@@ -122,6 +122,21 @@ class ReferenceSource:
         return self._trajectory.sample(t - self._start)
 
 
+BEHIND_GAPS = 2
+"""More gaps than this between law steps, each over the stale timeout, within BEHIND_WINDOW_S:
+the loop is behind (one stall is the stale rule's; a run of them is a machine that cannot keep
+up)."""
+BEHIND_WINDOW_S = 2.0
+BEHIND_RECOVER_S = 1.0
+"""Clean pace (s) before a loop found behind steps again."""
+
+
+def law_step_pace(stale_timeout: float, rate_hz: float) -> PaceWatch:
+    """The controller's :class:`PaceWatch` of its law steps (node time)."""
+    return PaceWatch(rate_hz, 0.0, window_s=BEHIND_WINDOW_S, max_gap_s=stale_timeout,
+                     max_gaps=BEHIND_GAPS, recover_s=BEHIND_RECOVER_S)
+
+
 class TickResult(NamedTuple):
     """What one tick asks the node to send."""
 
@@ -149,12 +164,17 @@ class Supervisor:
     :param limits: the shoulder's soft limits, mirrored from the drive's (which enforces them
         whatever the controller sends): a law torque that pushes joint 0 beyond one, on the
         sample the step used, goes out as zero and the status says why. None: no check.
+    :param pace: a :class:`fmtej_controller.safety.PaceWatch` of the fresh samples the law
+        would step on (node time): while it finds the loop behind (gaps between law steps
+        over the stale timeout, repeatedly) every tick holds, saying so with the figures, and
+        :attr:`pace_level` is ``'warn'``, then ``'error'``. None: no watch (lockstep).
     """
 
     def __init__(self, sampled: Any, reference: ReferenceSource, joint_names: tuple[str, ...],
                  clock: Callable[[], float], steady: Callable[[], float],
                  stale_timeout: float, setpoint_rate: float, lockstep: bool = False,
-                 hold_repeat_s: float = HOLD_REPEAT_S, limits: JointLimits | None = None):
+                 hold_repeat_s: float = HOLD_REPEAT_S, limits: JointLimits | None = None,
+                 pace: PaceWatch | None = None):
         self.sampled = sampled
         self.reference = reference
         self.joint_names = tuple(joint_names)
@@ -167,6 +187,9 @@ class Supervisor:
         self.hold_repeat_s = hold_repeat_s
         self.setpoint_rate = setpoint_rate
         self.limits = limits
+        self.pace = pace
+        self._paced: float | None = None     # the newest active stamp the pace has counted
+        self.pace_level = 'ok'
         self.enabled = True
         self.status = 'starting'
         # name -> (position, velocity, receive time s, stamp s, stamp ns)
@@ -212,6 +235,9 @@ class Supervisor:
     def enable(self, enabled: bool) -> None:
         """Enable (the next sample starts a fresh law step and reference) or disable."""
         self.enabled = bool(enabled)
+        if self.pace is not None:
+            self.pace.reset(None)
+            self._paced, self.pace_level = None, 'ok'
         if self.enabled:
             self.sampled.reset()
             self.reference.restart()
@@ -246,6 +272,8 @@ class Supervisor:
         if not self.reference.started:
             self.reference.start(now, measured[0], self.setpoint_rate)
         timeout = self.stale_timeout
+        if self.pace is not None and self._behind(now):
+            return self.hold(f'falling behind: {self.pace.reason}')
         if not self.sampled.due():
             # No new sample: the plant or drive holds the last command, for as long as the
             # samples are late by the stale timeout; samples that keep coming with a stamp
@@ -282,6 +310,19 @@ class Supervisor:
         self._last_step_time = now
         self._held_at = None
         return TickResult(out, False, False)
+
+    def _behind(self, now: float) -> bool:
+        """Count a fresh active sample (one the law would step on); judge the pace at ``now``.
+
+        While behind, the hold spends each sample (it restarts the law), so a sample is
+        counted once, by its stamp."""
+        stamp = self.sampled.active_stamp
+        if self.sampled.due() and stamp != self._paced:
+            self.pace.event(now)
+            self._paced = stamp
+        behind = self.pace.check(now)
+        self.pace_level = self.pace.level(now)
+        return behind
 
     def hold(self, reason: str) -> TickResult:
         """
