@@ -9,9 +9,9 @@ rig's sensors would, each sample stamped at the instant it was taken and publish
 delivered: ``joint_states`` (the shoulder as the encoder and drive see it),
 ``vision/joint_states`` (the elbow as the camera and vision node would give it), or with
 ``camera`` the camera's frames on ``camera/image_raw`` and ``camera/camera_info`` for the vision
-node, and the true state on ``sim/ground_truth``. A command acts from its arrival plus
-``actuation_delay_s``. In sim time (``sim_time: true``) it also publishes
-``/clock`` and runs at ``time_scale`` times real time, so a slow machine changes the wall time,
+node, and the true state on ``sim/ground_truth`` (each step while it has a reader). A command
+acts from its arrival plus ``actuation_delay_s``. In sim time (``sim_time: true``) it also
+publishes ``/clock`` and runs at ``time_scale`` times real time, so a slow machine changes the wall time,
 not the result; the other nodes then run with ``use_sim_time``. In real time
 (``sim_time: false``) each timer callback takes as many steps as the wall clock has run on
 since the last (:mod:`fmtej_sim.pacing`), so a busy machine does not slow the arm down.
@@ -160,6 +160,9 @@ class PlantNode(Node):
         self._newest = {'shoulder': -1, 'elbow': -1}    # stamps (ns) of the last deliveries
         self._waiting_for = int(gp('wait_for_subscribers').value)
         self._truth_readers = int(gp('wait_for_truth_subscribers').value)
+        # sim/ground_truth at every step while somebody reads it (always when the run waits
+        # for its readers: a recording holds every step).
+        self._truth_check, self._truth_read = 0, True
         self._stop_after = float(gp('stop_after_s').value)
         self._steps_per_s = max(1, int(round(1.0 / self._dt)))
         self._publish_elbow = bool(gp('publish_elbow').value)
@@ -379,10 +382,16 @@ class PlantNode(Node):
         stamp = self._stamp()
         if self._clock_pub is not None:
             self._clock_pub.publish(ClockMsg(clock=stamp))
-        truth = JointState(name=list(JOINT_NAMES), position=list(self._plant.q),
-                           velocity=list(self._plant.qd), effort=[applied[0], 0.0])
-        truth.header.stamp = stamp
-        self._truth_pub.publish(truth)
+        self._truth_check -= 1
+        if self._truth_check <= 0:      # looked up every 100 steps: a reader misses < 0.1 s
+            self._truth_check = 100
+            self._truth_read = (self._truth_readers > 0
+                                or self._truth_pub.get_subscription_count() > 0)
+        if self._truth_read:
+            truth = JointState(name=list(JOINT_NAMES), position=list(self._plant.q),
+                               velocity=list(self._plant.qd), effort=[applied[0], 0.0])
+            truth.header.stamp = stamp
+            self._truth_pub.publish(truth)
         delivered = False
         for sample in self._loop.deliveries():
             delivered = True
