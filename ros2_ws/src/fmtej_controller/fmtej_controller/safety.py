@@ -160,9 +160,9 @@ class PaceWatch:
             drop += 1           # the newest event before the horizon stays: its gap counts
         del self._times[:drop]
 
-    def _fault(self, now: float, span: float, max_gaps: int) -> str | None:
-        """Why the pace over the last ``span`` s (or since the start) is behind, or None."""
-        span = min(span, now - self._start)
+    def _fault(self, now: float, start: float, span: float, max_gaps: int) -> str | None:
+        """Why the pace over the last ``span`` s (or since ``start``) is behind, or None."""
+        span = min(span, now - start)
         since = now - span
         inside = [t for t in self._times if t > since]
         self.rate_hz = len(inside) / span
@@ -185,12 +185,12 @@ class PaceWatch:
         if self._start is None or now - self._start < min(self.window_s, self.recover_s):
             return self.behind
         if self._behind_since is None:
-            reason = self._fault(now, self.window_s, self.max_gaps)
+            reason = self._fault(now, self._start, self.window_s, self.max_gaps)
             if reason is not None:
                 self._behind_since = self._bad_at = now
                 self.reason = reason
             return self.behind
-        reason = self._fault(now, self.recover_s, 0)
+        reason = self._fault(now, self._start, self.recover_s, 0)
         if reason is not None:
             self._bad_at, self.reason = now, reason
         elif now - self._bad_at >= self.recover_s:

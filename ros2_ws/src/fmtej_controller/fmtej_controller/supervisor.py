@@ -316,12 +316,14 @@ class Supervisor:
 
         While behind, the hold spends each sample (it restarts the law), so a sample is
         counted once, by its stamp."""
+        pace = self.pace
+        assert pace is not None
         stamp = self.sampled.active_stamp
         if self.sampled.due() and stamp != self._paced:
-            self.pace.event(now)
+            pace.event(now)
             self._paced = stamp
-        behind = self.pace.check(now)
-        self.pace_level = self.pace.level(now)
+        behind = pace.check(now)
+        self.pace_level = pace.level(now)
         return behind
 
     def hold(self, reason: str) -> TickResult:

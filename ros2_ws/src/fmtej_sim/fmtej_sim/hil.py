@@ -8,8 +8,9 @@ settings, used by ``tests/test_hil.py`` and ``fmtej-bench-cpu``; starting the no
 :func:`fmtej_sim.graph.start_node`'s, driving the drive's lifecycle the caller's.
 """
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 import subprocess
+from typing import Any, IO
 
 from fmtej_sim.drive_study import FILTER_HZ, Q0
 from fmtej_sim.graph import arm_arguments, start_node
@@ -71,7 +72,8 @@ def drive_arguments(link: str, reply_timeout_s: float = 0.2) -> list[str]:
 
 
 def start(name: str, link: str = '', prefix: Sequence[str] = (),
-          stdout=subprocess.PIPE, env=None) -> subprocess.Popen[str]:
+          stdout: int | IO[Any] | None = subprocess.PIPE,
+          env: Mapping[str, str] | None = None) -> subprocess.Popen[str]:
     """Start one node of the graphs: ``controller``, ``plant`` (the direct loop's), ``rig``
     (the emulator) or ``drive``; ``link``: the pty's path (rig and drive)."""
     nodes = {'controller': ('fmtej_controller', 'controller_node', controller_arguments),
