@@ -650,7 +650,7 @@ class DriveNode(LifecycleNode):
         return command
 
     def _behind(self):
-        """This cycle counted and the pace judged: True while the cycle is behind."""
+        """Count this cycle and judge the pace; return True while the cycle is behind."""
         now = time.monotonic()
         was = self._pace.behind
         self._pace.event(now)

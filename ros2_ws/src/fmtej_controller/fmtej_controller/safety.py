@@ -108,9 +108,10 @@ class EStop:
 
 class PaceWatch:
     """
-    Falling behind as a fault, not a drift (issue #24, item 4): a loop's events (the drive's
-    cycles, the controller's law steps) at the times :meth:`event` is told, judged by
-    :meth:`check`.
+    Falling behind as a fault, not a drift (issue #24, item 4).
+
+    A loop's events (the drive's cycles, the controller's law steps) at the times
+    :meth:`event` is told, judged by :meth:`check`.
 
     Behind when, over the last ``window_s``, the events' rate is under ``min_fraction`` x
     ``nominal_hz``, or more than ``max_gaps`` gaps between events (or since the last) exceed
@@ -150,7 +151,7 @@ class PaceWatch:
         return self._behind_since is not None
 
     def event(self, now: float) -> None:
-        """One event (a cycle, a law step) at ``now``."""
+        """Count one event at ``now``: a cycle, a law step."""
         if self._start is None:
             self._start = now
         self._times.append(now)

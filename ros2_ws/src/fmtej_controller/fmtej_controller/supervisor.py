@@ -132,7 +132,7 @@ BEHIND_RECOVER_S = 1.0
 
 
 def law_step_pace(stale_timeout: float, rate_hz: float) -> PaceWatch:
-    """The controller's :class:`PaceWatch` of its law steps (node time)."""
+    """Return the controller's :class:`PaceWatch` of its law steps (node time)."""
     return PaceWatch(rate_hz, 0.0, window_s=BEHIND_WINDOW_S, max_gap_s=stale_timeout,
                      max_gaps=BEHIND_GAPS, recover_s=BEHIND_RECOVER_S)
 
@@ -312,10 +312,12 @@ class Supervisor:
         return TickResult(out, False, False)
 
     def _behind(self, now: float) -> bool:
-        """Count a fresh active sample (one the law would step on); judge the pace at ``now``.
+        """
+        Count a fresh active sample (one the law would step on); judge the pace at ``now``.
 
         While behind, the hold spends each sample (it restarts the law), so a sample is
-        counted once, by its stamp."""
+        counted once, by its stamp.
+        """
         pace = self.pace
         assert pace is not None
         stamp = self.sampled.active_stamp

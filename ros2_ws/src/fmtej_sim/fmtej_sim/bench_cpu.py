@@ -73,7 +73,7 @@ def _lifecycle(transitions: tuple[str, ...], timeout: float = 30.0) -> None:
             future = client.call_async(ChangeState.Request(transition=Transition(id=ids[name])))
             while not future.done():
                 if time.monotonic() > end:
-                    raise RuntimeError(f'no answer to the drive\'s {name}')
+                    raise RuntimeError(f"no answer to the drive's {name}")
                 executor.spin_once(timeout_sec=0.1)
             if not future.result().success:
                 raise RuntimeError(f'the drive refused to {name}')

@@ -287,7 +287,7 @@ class PlantFailed(RuntimeError):
 
 
 def lockstep_counts(plant_log: str) -> dict[str, int] | None:
-    """The plant's last lockstep counts (ticks, answers, timeouts) in its log, or None."""
+    """Return the plant's last lockstep counts (ticks, answers, timeouts) in its log or None."""
     found = LOCKSTEP_LINE.findall(plant_log)
     if not found:
         return None
@@ -420,7 +420,7 @@ def run_graph(scenario: Scenario, controller: str, out: str | Path,
 
 
 def _last_error(path: Path) -> str:
-    """The last [ERROR] line of a node's log, or what its last line says."""
+    """Return the last [ERROR] line of a node's log, or its last line."""
     lines = path.read_text(errors='replace').splitlines()
     errors = [line for line in lines if '[ERROR]' in line]
     return (errors or lines or ['(an empty log)'])[-1].strip()
@@ -447,7 +447,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                         '1 in lockstep, where the plant also waits for every answer; 0.5 '
                         'without)')
     parser.add_argument('--lockstep-timeout', type=float, metavar='S',
-                        help="wall seconds the plant waits for an answer before it stops the "
+                        help='wall seconds the plant waits for an answer before it stops the '
                         "run with an error (default the plant node's lockstep_timeout_s)")
     parser.add_argument('--no-lockstep', action='store_true',
                         help='let the plant run on its wall-clock schedule whatever the '

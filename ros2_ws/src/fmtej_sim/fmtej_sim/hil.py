@@ -29,7 +29,7 @@ def _q0() -> str:
 
 
 def controller_arguments(rate_hz: float = CONTROL_RATE_HZ) -> list[str]:
-    """The controller node's ``-p`` arguments: the rig's controller on case 2, the rig's arm."""
+    """Return the controller node's arguments: the rig's controller on case 2, the rig's arm."""
     # fmtej_rig (the node's default): the literal law's chatter through the drive's 100 Hz
     # cycle (docs/control-laws.md) made the HIL comparison a coin toss.
     return ['-p', f'control_rate_hz:={rate_hz}', '-p', f'filter_cutoff_hz:={FILTER_HZ}',
@@ -38,26 +38,30 @@ def controller_arguments(rate_hz: float = CONTROL_RATE_HZ) -> list[str]:
 
 
 def direct_plant_arguments() -> list[str]:
-    """The direct loop's real-time plant: the rig's encoder at the drive's cycle, the camera
-    at its rate and latency, as the rig emulator publishes them."""
+    """
+    Return the direct loop's real-time plant's arguments.
+
+    The rig's encoder at the drive's cycle, the camera at its rate and latency, as the rig
+    emulator publishes them.
+    """
     return ['-p', 'preset:=rig', '-p', 'sim_time:=false', '-p', _q0(),
             '-p', "plant_overrides:='{loop: ideal, shoulder_rate_hz: %g, elbow_rate_hz: %g, "
             "elbow_latency_s: %g}'" % (DRIVE_RATE_HZ, *camera_timing())]
 
 
 def camera_timing() -> tuple[float, float]:
-    """(rate Hz, latency s) of the rig preset's camera: the elbow of both loops."""
+    """Return (rate Hz, latency s) of the rig preset's camera: the elbow of both loops."""
     params = build_plant(preset_dict('rig'))
     return params.elbow_rate_hz, params.elbow_latency_s
 
 
 def emulator_arguments(link: str) -> list[str]:
-    """The rig emulator's arguments, its pty linked at ``link``."""
+    """Return the rig emulator's arguments, its pty linked at ``link``."""
     return ['-p', 'preset:=rig', '-p', _q0(), '-p', f'link_path:={link}', '-p', 'baud:=115200']
 
 
 def drive_arguments(link: str, reply_timeout_s: float = 0.2) -> list[str]:
-    """The drive node's arguments on the emulator's pty ``link``."""
+    """Return the drive node's arguments on the emulator's pty ``link``."""
     return ['-p', f'port:={link}', '-p', 'baud:=115200', '-p', f'rate_hz:={DRIVE_RATE_HZ}',
             '-p', f'joint_offset_rad:={Q0[0]}', '-p', 'send_on_command:=true',
             # one write for the cycle's three queries: 2.4 ms instead of 4.2 ms from the
@@ -74,8 +78,12 @@ def drive_arguments(link: str, reply_timeout_s: float = 0.2) -> list[str]:
 def start(name: str, link: str = '', prefix: Sequence[str] = (),
           stdout: int | IO[Any] | None = subprocess.PIPE,
           env: Mapping[str, str] | None = None) -> subprocess.Popen[str]:
-    """Start one node of the graphs: ``controller``, ``plant`` (the direct loop's), ``rig``
-    (the emulator) or ``drive``; ``link``: the pty's path (rig and drive)."""
+    """
+    Start one node of the graphs.
+
+    ``name``: ``controller``, ``plant`` (the direct loop's), ``rig`` (the emulator) or
+    ``drive``; ``link``: the pty's path (rig and drive).
+    """
     nodes = {'controller': ('fmtej_controller', 'controller_node', controller_arguments),
              'plant': ('fmtej_sim', 'plant_node', direct_plant_arguments),
              'rig': ('fmtej_sim', 'rig_emulator_node', lambda: emulator_arguments(link)),

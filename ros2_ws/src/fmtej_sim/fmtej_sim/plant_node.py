@@ -11,8 +11,8 @@ delivered: ``joint_states`` (the shoulder as the encoder and drive see it),
 ``camera`` the camera's frames on ``camera/image_raw`` and ``camera/camera_info`` for the vision
 node, and the true state on ``sim/ground_truth`` (each step while it has a reader). A command
 acts from its arrival plus ``actuation_delay_s``. In sim time (``sim_time: true``) it also
-publishes ``/clock`` and runs at ``time_scale`` times real time, so a slow machine changes the wall time,
-not the result; the other nodes then run with ``use_sim_time``. In real time
+publishes ``/clock`` and runs at ``time_scale`` times real time, so a slow machine changes the
+wall time, not the result; the other nodes then run with ``use_sim_time``. In real time
 (``sim_time: false``) each timer callback takes as many steps as the wall clock has run on
 since the last (:mod:`fmtej_sim.pacing`), so a busy machine does not slow the arm down.
 
@@ -337,7 +337,7 @@ class PlantNode(Node):
         return False
 
     def _lockstep_summary(self):
-        """The lockstep counts as fmtej-graph reads them from the log (graph.LOCKSTEP_LINE)."""
+        """Return the lockstep counts as fmtej-graph reads them (graph.LOCKSTEP_LINE)."""
         return (f'{self._ticks} lockstep ticks, {self._answers} answers, {self._timeouts} '
                 'lockstep timeouts')
 
