@@ -14,9 +14,10 @@ subscribes to it; it does not publish ``joint_states``: the drive node does, fro
 counts the emulator reports. Real time only: the serial line is. Once a second
 ``/diagnostics`` carries the emulated drive's actuation delay (``fmtej_rig_emulator``: from
 each position answer to the next output command, p50/p90/max, :mod:`fmtej_sim.actuation`)
-and ``max_lateness_ms``, the most a request waited past the arrival of its last byte (the answers queued before it, and the serving thread's
-stalls), ``behind_real_time_max_ms``, the most the plant lagged the wall clock in that second,
-and ``dropped_real_time_s``, the plant time given up to stalls too long to catch up on.
+and ``max_lateness_ms``, the most a request waited past the arrival of its last byte (the
+answers queued before it, and the serving thread's stalls), ``behind_real_time_max_ms``, the
+most the plant lagged the wall clock in that second, and ``dropped_real_time_s``, the plant
+time given up to stalls too long to catch up on.
 """
 
 import collections
