@@ -469,12 +469,14 @@ def test_a_stall_of_the_line_does_not_let_the_arm_run_away(tmp_path):
     print(f'stall: {stalls} counted; start error {start_error * 1e3:.1f} mm, worst '
           f'{worst * 1e3:.1f} mm, last 2 s {final * 1e3:.3f} mm; effort in the 1.5 s after '
           f'the injection: {[round(e, 3) for t, e in after if t < 1.5][:80]}')
+    print('pace: ' + ' | '.join(line[-160:] for line in logs.splitlines()
+                                if 'behind' in line or 'rate is back' in line))
     # No run-away: the issue's stalls (before the serial thread) swung the arm 517-535 mm off,
     # and no law recovered the task from there; here the loop recovers. The MCDC's output is
     # held while the line is stalled (no byte reaches it), and a busy machine stalls the
     # processes on top of that, so how far the arm swings meanwhile varies: 64-377 mm in six
     # runs beside other work (the note of this session).
-    assert worst < 0.45, (worst, start_error)
-    assert final < 2e-3, final
+    assert worst < 0.45, (worst, start_error, logs[-4000:])
+    assert final < 2e-3, (final, logs[-4000:])
     # The drive commanded zero as soon as the late answer came (its log says so).
     assert 'zero output now' in logs, logs[-3000:]

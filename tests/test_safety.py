@@ -89,16 +89,16 @@ def test_a_pace_that_falls_below_the_bound_is_behind_until_it_has_been_back_for_
 
 
 def test_a_fresh_start_is_not_behind_and_repeated_long_gaps_are():
-    watch = PaceWatch(100.0, 0.0, window_s=2.0, max_gap_s=0.1, max_gaps=2, recover_s=0.5)
+    watch = PaceWatch(100.0, 0.0, window_s=0.6, max_gap_s=0.1, max_gaps=2, recover_s=0.5)
     watch.reset(None)                                   # judged from the first event on
     watch.event(5.0)
-    assert not watch.check(5.0) and not watch.check(5.3)     # not judged in the first 0.5 s
+    assert not watch.check(5.0) and not watch.check(5.3)     # not judged in the first 0.6 s
     t = 5.0
     for gap in (0.15, 0.01, 0.2):                       # two long gaps: allowed
         t += gap
         watch.event(t)
         assert not watch.check(t)
-    t += 0.3                                            # a third within 2 s: behind
+    t += 0.3                                            # a third within 0.6 s: behind
     watch.event(t)
     assert watch.check(t) and '3 gaps over 0.1 s' in watch.reason, watch.reason
     # No gap, only the time since the last event, counts too: a loop that stopped is behind.

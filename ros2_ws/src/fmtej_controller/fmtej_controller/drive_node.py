@@ -16,8 +16,8 @@ A lifecycle node (demos ``lifecycle_py`` idiom) and a thin adapter over
   A reply that took longer than ``reply_timeout_s`` (a stall of the line, answered by the
   retry) makes that cycle's command zero, with a warning and a count on ``/diagnostics``.
   A cycle that falls behind (:class:`fmtej_controller.safety.PaceWatch`: under
-  ``min_rate_fraction`` x ``rate_hz`` over ``pace_window_s``, as a machine too busy for the
-  serial thread makes it) commands zero until the rate has been back for ``pace_recover_s``:
+  ``min_rate_fraction`` x ``rate_hz`` over ``pace_window_s``, 4 s, as a machine too busy for
+  the serial thread makes it) commands zero until the rate has been back for ``pace_recover_s``:
   ``/diagnostics`` says so with the measured rate, WARN, then ERROR after 2 s;
 - deactivate: zero output, disable; cleanup: close the port; shutdown (and destroying the node)
   always leaves the motor disabled when the drive can still be reached;
@@ -125,8 +125,11 @@ class DriveNode(LifecycleNode):
             description='the cycle falls behind (zero output until it is back) below this '
                         'fraction of rate_hz over pace_window_s; 0: never', **ro,
             floating_point_range=_frange(0.0, 0.99)))
-        self.declare_parameter('pace_window_s', 2.0, ParameterDescriptor(
-            description='the span (s) over which the cycle rate is judged', **ro,
+        # 4 s: one stall of the line (0.3 s, and the 0.2 s reply timeout of the HIL drive)
+        # keeps the rate above 0.8 x nominal; a cycle at 59 Hz trips it after 2 s.
+        self.declare_parameter('pace_window_s', 4.0, ParameterDescriptor(
+            description='the span (s) over which the cycle rate is judged (first judged '
+                        'that long after activation)', **ro,
             floating_point_range=_frange(0.1, 60.0)))
         self.declare_parameter('pace_recover_s', 0.5, ParameterDescriptor(
             description='the rate must be back for this long (s) before torque resumes', **ro,

@@ -119,8 +119,9 @@ class PaceWatch:
     zero torque) and :meth:`level` is ``'warn'``, ``'error'`` once it has lasted
     ``error_after_s``. While behind, the pace is judged over the last ``recover_s``; it clears
     once that judgement has found it clean (not one such gap, the rate above the bound) for
-    ``recover_s`` on end, and the judgement then starts afresh from that span. The first judgement
-    comes ``min(window_s, recover_s)`` after :meth:`reset` (a fresh start is not behind).
+    ``recover_s`` on end, and the judgement then starts afresh from that span. The first
+    judgement comes a whole ``window_s`` after :meth:`reset` (or the first event): a start,
+    with one stall in its first second, is not a loop that cannot keep up.
     Times are in seconds of any one clock.
     """
 
@@ -183,7 +184,7 @@ class PaceWatch:
 
     def check(self, now: float) -> bool:
         """Judge the pace at ``now``; return :attr:`behind`."""
-        if self._start is None or now - self._start < min(self.window_s, self.recover_s):
+        if self._start is None or now - self._start < self.window_s:
             return self.behind
         if self._behind_since is None:
             reason = self._fault(now, self._start, self.window_s, self.max_gaps)
