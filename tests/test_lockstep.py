@@ -127,8 +127,10 @@ def test_a_controller_that_does_not_answer_stops_the_run_loudly(tmp_path, capsys
     assert counts['answers'] == counts['ticks'] - 1         # the tick nobody answered
     record = json.loads((out / 'analysis' / 'bag' / 'metrics.json').read_text())
     assert record['lockstep'] == counts
-    # The bag holds the run up to the stop, every law step of it: ~2 s, not 6.
-    assert counts['answers'] == record['metrics']['law_steps']
+    # The bag holds the run up to the stop, every law step of it: ~2 s, not 6 (on a slow
+    # machine too short for the metric windows: then metrics is null and the error says why).
+    assert counts['answers'] == record['series']['law_steps']
+    assert (record['metrics'] is None) == ('error' in record), record.get('error')
     assert 1500 < counts['answers'] < 3500, counts
 
 

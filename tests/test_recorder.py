@@ -247,6 +247,14 @@ def test_analyze_says_what_is_wrong(tmp_path, capsys):
     bag = write_synthetic_bag(tmp_path / 'short', run)
     assert analyze.main([str(bag), '--out', str(tmp_path / 'out'), '--final-window', '60']) == 2
     assert 'final_window_s=60 s is longer than the run' in capsys.readouterr().err
+    assert not (tmp_path / 'out' / 'short' / 'metrics.json').exists()
+    # A run a fault stopped early: the record is written all the same, and says why.
+    assert analyze.main([str(bag), '--out', str(tmp_path / 'out'), '--final-window', '60',
+                         '--record-short']) == 2
+    assert 'final_window_s=60 s is longer than the run' in capsys.readouterr().err
+    short = json.loads((tmp_path / 'out' / 'short' / 'metrics.json').read_text())
+    assert short['metrics'] is None and 'final_window_s=60 s' in short['error']
+    assert short['series']['samples'] == STEPS - 1, short['series']   # MISSING_EE dropped
     assert analyze.main([str(bag), '--out', str(tmp_path / 'out'), '--torque-window', '-1',
                          '--no-plots']) == 2
     assert 'torque_window_s must be a finite number >= 0' in capsys.readouterr().err

@@ -554,7 +554,8 @@ def analyze_bag(path: str | Path, out_dir: str | Path, name: str,
                 torque_limit: float | None = None, ja_min: float | None = None,
                 namespace: str | None = None, plots: bool = True,
                 arm: PlanarArm | None = None,
-                allow_damaged: bool = False) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+                allow_damaged: bool = False,
+                record_short: bool = False) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """
     Analyse one bag and write ``out_dir/name/``: timeseries.csv, metrics.json, plots.
 
@@ -567,6 +568,9 @@ def analyze_bag(path: str | Path, out_dir: str | Path, name: str,
     :param namespace: see :func:`match_topic`.
     :param arm: the plant's arm of a simulated run (:func:`plant_arm`): with the trajectory and
         ``sim/ground_truth`` in the bag, the series is on the plant's steps with the true error.
+    :param record_short: a bag too short for the metric windows still gets its metrics.json
+        (``metrics`` null, the ``error``, the series' law steps and the topic counts) before
+        the BagError: what a run stopped early by a fault leaves.
     :returns: (columns, the metrics.json record).
     :raises BagError: a bag that cannot be read or is too short for the metric windows.
     """
@@ -575,11 +579,18 @@ def analyze_bag(path: str | Path, out_dir: str | Path, name: str,
     cols, info = rebuild_series(topics, arm, trajectory)
     options = dict(METRIC_OPTIONS, **(options or {}))
     torque_limit = _LAW_DEFAULTS.torque_limit if torque_limit is None else torque_limit
+    folder = Path(out_dir) / name
+    series = {k: v for k, v in info.items() if k not in ('controller', 'last_status')}
     try:
         metrics, source = bag_metrics(cols, info, trajectory, options, torque_limit, ja_min)
     except MetricsError as exc:
+        if record_short:
+            folder.mkdir(parents=True, exist_ok=True)
+            short = {'bag': str(path), 'controller': info['controller'] or name,
+                     'trajectory': trajectory_name, 'metrics': None, 'error': str(exc),
+                     'series': series, 'topics': topics.counts, 'damaged': topics.damaged}
+            (folder / 'metrics.json').write_text(json.dumps(short, indent=2) + '\n')
         raise BagError(f'{path}: {exc}') from None
-    folder = Path(out_dir) / name
     folder.mkdir(parents=True, exist_ok=True)
     write_timeseries(folder / 'timeseries.csv', cols)
     record: dict[str, Any]
@@ -588,9 +599,7 @@ def analyze_bag(path: str | Path, out_dir: str | Path, name: str,
               'analysis': {'torque_source': source, 'torque_limit_nm': torque_limit,
                            'ja_min_m': _LAW_DEFAULTS.ja_min if ja_min is None else ja_min,
                            **options},
-              'series': {k: v for k, v in info.items() if k not in ('controller',
-                                                                    'last_status')},
-              'topics': topics.counts, 'damaged': topics.damaged}
+              'series': series, 'topics': topics.counts, 'damaged': topics.damaged}
     (folder / 'metrics.json').write_text(json.dumps(record, indent=2) + '\n')
     if plots:
         from fmtej_sim import plots as plotting   # matplotlib only when plotting
@@ -691,6 +700,10 @@ def build_parser() -> argparse.ArgumentParser:
                         help='analyse what a damaged bag still holds (fewer messages than its '
                         'metadata lists, or bytes other than the recorder wrote) instead of '
                         'refusing it; metrics.json lists the damage')
+    parser.add_argument('--record-short', action='store_true',
+                        help='a bag too short for the metric windows still gets its '
+                        'metrics.json (metrics null, the error, the law steps); the exit '
+                        'status stays 2')
     return parser
 
 
@@ -703,7 +716,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         analyze(args.bags, args.out, plots=not args.no_plots,
                 trajectory_name=args.trajectory, options=options,
                 torque_limit=args.torque_limit, ja_min=args.ja_min, namespace=args.namespace,
-                arm=arm, allow_damaged=args.allow_damaged)
+                arm=arm, allow_damaged=args.allow_damaged, record_short=args.record_short)
     except (BagError, FileNotFoundError) as exc:
         print(f'fmtej-analyze: {exc}', file=sys.stderr)
         return 2

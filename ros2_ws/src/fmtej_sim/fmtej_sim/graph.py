@@ -521,7 +521,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     from fmtej_sim import analyze
     status = analyze.main([str(bag), '--out', str(Path(args.out) / 'analysis'),
                            '--trajectory', scenario['trajectory'],
-                           '--params', str(Path(args.out) / 'params.yaml')])
+                           '--params', str(Path(args.out) / 'params.yaml')]
+                          + (['--record-short'] if failure is not None else []))
     counts = _record_lockstep(Path(args.out))
     print(f'fmtej-graph: bag, params.yaml, node logs and analysis/ in {args.out}'
           + (f'; lockstep: {counts}' if counts else ''))
