@@ -3,7 +3,7 @@
 import pytest
 
 from clocks import ManualClock
-from fmtej_sim.pacing import MAX_CATCH_UP_S, WallClockSteps
+from fmtej_sim.pacing import MAX_CATCH_UP_S, DelayLine, WallClockSteps
 
 
 def test_a_timer_at_its_rate_takes_one_step_per_callback():
@@ -67,3 +67,28 @@ def test_an_early_callback_takes_no_step_and_a_long_stall_is_dropped_not_burst()
 def test_bad_settings_are_refused_with_the_field(dt, catch_up):
     with pytest.raises(ValueError, match='dt|max_catch_up_s'):
         WallClockSteps(dt, max_catch_up_s=catch_up)
+
+
+def test_a_delay_line_reads_every_period_and_delivers_in_order_after_its_latency():
+    """A 100 Hz camera 25 ms late, on a 1 kHz plant: the reading of t arrives at t + 25 ms,
+    one per 10 ms; after a jump of 53 ms (a stalled real-time plant) the readings go on one
+    period after the jump, with no burst of the missed ones."""
+    line = DelayLine(0.01, 0.025)
+    arrivals = []
+    times = [k * 1e-3 for k in range(100)] + [0.152 + k * 1e-3 for k in range(60)]
+    for t in times:
+        if line.due(t):
+            line.put(t, t)
+        arrivals += [(t, taken) for taken in line.ready(t)]
+    taken = [round(a[1], 6) for a in arrivals]
+    assert taken[:10] == [round(0.01 * k, 6) for k in range(10)]
+    assert all(t - r == pytest.approx(0.025, abs=1e-9) for t, r in arrivals if r < 0.07)
+    # The jump from 0.099 to 0.152 s: 0.08 and 0.09 arrive at once after it; the reading due
+    # at 0.1 s is taken at 0.152 s, the next at 0.162 s (once, not at every step while behind);
+    # each arrives when its latency has passed (0.177 s, 0.187 s, ...).
+    assert [round(r, 6) for r in taken[10:13]] == [0.152, 0.162, 0.172]
+    after = [t for t, r in arrivals if r >= 0.152]
+    assert after[0] == pytest.approx(0.177, abs=1e-9)
+    assert taken == sorted(taken)
+    every_step = DelayLine(0.0, 0.0)
+    assert all(every_step.due(k * 1e-3) for k in range(5))

@@ -22,8 +22,11 @@ more than the samples of 20 s: the burst's). Beyond it the arm pauses, as a stal
 would, and the time is counted in :attr:`WallClockSteps.dropped_s`.
 """
 
+import collections
 import math
 import time
+
+from fmtej_sim.loop import TIME_EPS
 
 MAX_CATCH_UP_S = 0.02
 """The longest lag (s) made up in one callback: a few periods of the 1 kHz plant beyond the
@@ -98,3 +101,40 @@ class WallClockSteps:
         """
         worst, self._worst = self._worst, 0
         return max(worst - 1, 0) * self.dt
+
+
+class DelayLine:
+    """
+    A sensor read every ``period_s`` of plant time and delivered ``latency_s`` later, in order.
+
+    The camera of a node that simulates one (the plant node's frames, the rig emulator's
+    elbow): at each step, :meth:`due` says whether a reading is due now (period 0: at every
+    step); :meth:`put` queues what was read; :meth:`ready` hands out what has arrived by now.
+    After a stall (a real-time plant that jumped several periods) the next reading is one
+    period on from the jump, not a burst of the readings missed.
+    """
+
+    def __init__(self, period_s: float, latency_s: float):
+        """Read every ``period_s`` (s, 0: every step), deliver ``latency_s`` (s) later."""
+        self.period, self.latency = float(period_s), float(latency_s)
+        self._next = 0.0                # plant time (s) of the next reading
+        self._queue: collections.deque = collections.deque()  # (delivery time s, reading)
+
+    def due(self, t: float) -> bool:
+        """Return True when a reading is due at plant time ``t`` (and schedule the next)."""
+        if t < self._next - TIME_EPS:
+            return False
+        missed = t - self._next >= self.period      # a whole period or more: a jump
+        self._next = (t if missed else self._next) + self.period
+        return True
+
+    def put(self, t: float, reading) -> None:
+        """Queue ``reading``, taken at plant time ``t``, for delivery ``latency`` later."""
+        self._queue.append((t + self.latency, reading))
+
+    def ready(self, t: float) -> list:
+        """Return the readings delivered by plant time ``t``, oldest first."""
+        out = []
+        while self._queue and self._queue[0][0] <= t + TIME_EPS:
+            out.append(self._queue.popleft()[1])
+        return out

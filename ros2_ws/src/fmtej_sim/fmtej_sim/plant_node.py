@@ -27,7 +27,6 @@ mapping of PlantParams fields in the scenario-file format (``{viscous: [0.0, 0.0
 {masses: [0.5, 0.5]}}``), so a scenario's plant runs here as it runs offline.
 """
 
-from collections import deque
 import math
 import time
 
@@ -37,8 +36,9 @@ from fmtej_controller.node_runner import diagnostics_message, effort_command, ru
 from fmtej_controller.sampling import stamp_to_ns, time_to_ns
 from fmtej_sim.actuation import ActuationDelays, delay_summary
 from fmtej_sim.camera import Camera, camera_params, image_fields
+from fmtej_sim.ground_truth import GroundTruth
 from fmtej_sim.loop import SensorLoop
-from fmtej_sim.pacing import WallClockSteps
+from fmtej_sim.pacing import DelayLine, WallClockSteps
 from fmtej_sim.plant import Plant
 from fmtej_sim.presets import build_plant, preset_names
 from fmtej_sim.scenario import plant_fields
@@ -160,9 +160,6 @@ class PlantNode(Node):
         self._newest = {'shoulder': -1, 'elbow': -1}    # stamps (ns) of the last deliveries
         self._waiting_for = int(gp('wait_for_subscribers').value)
         self._truth_readers = int(gp('wait_for_truth_subscribers').value)
-        # sim/ground_truth at every step while somebody reads it (always when the run waits
-        # for its readers: a recording holds every step).
-        self._truth_check, self._truth_read = 0, True
         self._stop_after = float(gp('stop_after_s').value)
         self._steps_per_s = max(1, int(round(1.0 / self._dt)))
         self._publish_elbow = bool(gp('publish_elbow').value)
@@ -171,8 +168,7 @@ class PlantNode(Node):
             self._camera = Camera(camera_params(
                 gp('camera_preset').value,
                 **_mapping(gp('camera_overrides').value, 'camera_overrides')), params.arm)
-            self._next_frame = 0.0
-            self._frames = deque()      # (publication time s, Image) waiting for the latency
+            self._frames = DelayLine(self._camera.period_s, self._camera.params.latency_s)
             qos = (QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE)
                    if gp('camera_reliable').value else qos_profile_sensor_data)
             self._image_pub = self.create_publisher(Image, 'camera/image_raw', qos)
@@ -192,10 +188,11 @@ class PlantNode(Node):
             sensors = qos_profile_sensor_data
         self._shoulder_pub = self.create_publisher(JointState, 'joint_states', sensors)
         self._elbow_pub = self.create_publisher(JointState, 'vision/joint_states', sensors)
-        # Deep: a recorder that falls behind a fast simulation must not lose any step.
-        self._truth_pub = self.create_publisher(
-            JointState, 'sim/ground_truth',
-            QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+        # Deep: a recorder that falls behind a fast simulation must not lose any step; every
+        # step while the run waits for its readers (a recording holds every step).
+        self._truth = GroundTruth(self, QoSProfile(depth=1000,
+                                                   reliability=ReliabilityPolicy.RELIABLE),
+                                  always=self._truth_readers > 0)
         self._clock_pub = (self.create_publisher(ClockMsg, '/clock', reliable)
                            if self._sim_time else None)
         period = self._dt / gp('time_scale').value if self._sim_time else self._dt
@@ -279,7 +276,7 @@ class PlantNode(Node):
         if self._waiting_for <= 0:
             return True
         if (self._shoulder_pub.get_subscription_count() < self._waiting_for
-                or self._truth_pub.get_subscription_count() < self._truth_readers
+                or self._truth.publisher.get_subscription_count() < self._truth_readers
                 or self._command_sub.get_publisher_count() < 1
                 or (self._camera is not None and self._image_pub.get_subscription_count() < 1)):
             return False
@@ -360,10 +357,7 @@ class PlantNode(Node):
         if self._stop_after and self._plant.t >= self._stop_after - 0.5 * self._dt:
             # The final state and the torque of the last step; no samples, no tick: the run
             # ends here, as the offline one does.
-            truth = JointState(name=list(JOINT_NAMES), position=list(self._plant.q),
-                               velocity=list(self._plant.qd), effort=[applied[0], 0.0])
-            truth.header.stamp = self._stamp()
-            self._truth_pub.publish(truth)
+            self._truth.publish(self._plant, applied[0], self._stamp())
             self.get_logger().info(f'reached stop_after_s = {self._stop_after:g} s after '
                                    f'{self._commands_received} commands'
                                    + (f', {self._lockstep_summary()}'
@@ -382,16 +376,7 @@ class PlantNode(Node):
         stamp = self._stamp()
         if self._clock_pub is not None:
             self._clock_pub.publish(ClockMsg(clock=stamp))
-        self._truth_check -= 1
-        if self._truth_check <= 0:      # looked up every 100 steps: a reader misses < 0.1 s
-            self._truth_check = 100
-            self._truth_read = (self._truth_readers > 0
-                                or self._truth_pub.get_subscription_count() > 0)
-        if self._truth_read:
-            truth = JointState(name=list(JOINT_NAMES), position=list(self._plant.q),
-                               velocity=list(self._plant.qd), effort=[applied[0], 0.0])
-            truth.header.stamp = stamp
-            self._truth_pub.publish(truth)
+        self._truth.step(self._plant, applied[0], stamp)
         delivered = False
         for sample in self._loop.deliveries():
             delivered = True
@@ -426,14 +411,12 @@ class PlantNode(Node):
         The frame is stamped now and published ``latency_s`` later, with its CameraInfo.
         """
         t = self._plant.t
-        if t >= self._next_frame - 1e-9:
-            self._next_frame += self._camera.period_s
+        if self._frames.due(t):
             image = Image(**image_fields(self._camera.render(self._plant.q, self._plant.qd)))
             image.header.stamp = stamp
             image.header.frame_id = 'camera'
-            self._frames.append((t + self._camera.params.latency_s, image))
-        while self._frames and self._frames[0][0] <= t + 1e-9:
-            image = self._frames.popleft()[1]
+            self._frames.put(t, image)
+        for image in self._frames.ready(t):
             self._info.header = image.header
             self._image_pub.publish(image)
             self._info_pub.publish(self._info)

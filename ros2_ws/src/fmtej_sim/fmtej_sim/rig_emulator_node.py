@@ -20,18 +20,17 @@ most the plant lagged the wall clock in that second, and ``dropped_real_time_s``
 time given up to stalls too long to catch up on.
 """
 
-import collections
 import sys
 import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
-from fmtej_controller.controller_settings import JOINT_NAMES
 from fmtej_controller.node_runner import diagnostics_message, run_node
 from fmtej_sim.actuation import delay_summary
 from fmtej_sim.faulhaber_emulator import (EmulatedDrive, EmulatedRig, FaulhaberEmulator,
                                           MotorParams)
-from fmtej_sim.pacing import WallClockSteps
+from fmtej_sim.ground_truth import GroundTruth
+from fmtej_sim.pacing import DelayLine, WallClockSteps
 from fmtej_sim.plant import Plant
 from fmtej_sim.presets import build_plant, loop_preset, preset_dict, preset_names
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
@@ -110,16 +109,12 @@ class RigEmulatorNode(Node):
         self._dt = 1.0 / gp('rate_hz').value
         self._pace = WallClockSteps(self._dt)
         rate = float(gp('elbow_rate_hz').value)
-        self._elbow_period = 1.0 / rate if rate > 0.0 else 0.0
-        self._elbow_latency = float(gp('elbow_latency_s').value)
-        self._next_elbow = 0.0          # plant time (s) of the next elbow sample
-        self._elbows = collections.deque()  # (plant time s to publish at, JointState)
-        self._truth_check = 0           # steps until sim/ground_truth's readers are counted
-        self._truth_read = False
+        self._elbows = DelayLine(1.0 / rate if rate > 0.0 else 0.0,
+                                 float(gp('elbow_latency_s').value))
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self._elbow_pub = self.create_publisher(JointState, 'vision/joint_states',
                                                 qos_profile_sensor_data)
-        self._truth_pub = self.create_publisher(JointState, 'sim/ground_truth', reliable)
+        self._truth = GroundTruth(self, reliable)
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.create_publisher(String, 'rig_emulator/port', latched).publish(
@@ -178,24 +173,15 @@ class RigEmulatorNode(Node):
         for _ in range(due):
             applied = self._rig.step(self._dt)
         stamp, t = self.get_clock().now().to_msg(), self._plant.t
-        if t >= self._next_elbow - 1e-9:
+        if self._elbows.due(t):
             # The camera's sample of now, published once its latency has passed.
-            self._next_elbow = max(self._next_elbow + self._elbow_period, t - 1e-9)
             q, qd = self._plant.measure()
             elbow = JointState(name=['elbow'], position=[q[1]], velocity=[qd[1]])
             elbow.header.stamp = stamp
-            self._elbows.append((t + self._elbow_latency, elbow))
-        while self._elbows and self._elbows[0][0] <= t + 1e-9:
-            self._elbow_pub.publish(self._elbows.popleft()[1])
-        self._truth_check -= 1
-        if self._truth_check <= 0:      # looked up every 100 steps: a reader misses < 0.1 s
-            self._truth_check = 100
-            self._truth_read = self._truth_pub.get_subscription_count() > 0
-        if self._truth_read:
-            truth = JointState(name=list(JOINT_NAMES), position=list(self._plant.q),
-                               velocity=list(self._plant.qd), effort=[applied[0], 0.0])
-            truth.header.stamp = stamp
-            self._truth_pub.publish(truth)
+            self._elbows.put(t, elbow)
+        for elbow in self._elbows.ready(t):
+            self._elbow_pub.publish(elbow)
+        self._truth.step(self._plant, applied[0], stamp)
 
     def _publish_diagnostics(self):
         """
