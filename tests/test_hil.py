@@ -46,12 +46,20 @@ DRIVE_RATE = hil.DRIVE_RATE_HZ
 # direct loop chatter (torque std 0.087 N m) and stalled the HIL loop for 0.2 s (measured).
 RT_PREFIX, RT_WHY = realtime_prefix(10)
 RT_PREFIX = RT_PREFIX or ()
+PROBE_PRIORITY = 5      # SCHED_FIFO of the test's probe: below the nodes'
 
 
 class Probe:
     """A node in a private context that records the loop and calls services."""
 
     def __init__(self):
+        # The probe measures the nodes; it must not be what starves. With the nodes under
+        # SCHED_FIFO 10, it runs (this thread and the DDS threads its context starts) under
+        # SCHED_FIFO 5 until close(): beside a busy process on one core it otherwise received
+        # 965 of the drive's 2 000 joint_states while the drive published at 100 Hz.
+        self._policy = os.sched_getscheduler(0), os.sched_getparam(0)
+        if RT_PREFIX:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(PROBE_PRIORITY))
         self.context = Context()
         rclpy.init(context=self.context)
         self.node = rclpy.create_node('fmtej_hil_probe', context=self.context)
@@ -122,6 +130,7 @@ class Probe:
         self.executor.shutdown()
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
+        os.sched_setscheduler(0, *self._policy)
 
 
 def _run_until_duration(probe, procs):
@@ -341,9 +350,12 @@ def test_the_drive_reports_the_torque_the_controller_commands(hil_loop):
 def test_lockstep_loop_through_the_serial_line():
     """The law, the drive cycle over a real pty, the emulated MCDC and its motor, and the
     plant, stepped in lockstep (no ROS timers): the issue's bound against the same law reading
-    the plant directly."""
-    ss_direct, _ = lockstep(1.0 / RATE, serial_line=False, duration=DURATION)
-    ss_serial, efforts = lockstep(1.0 / RATE, serial_line=True, duration=DURATION)
+    the plant directly. At the rig's rates, as the HIL graph runs: the shoulder read (and the
+    law stepped, ``fresh_samples_only``) once per 100 Hz drive cycle. (Read every 1 ms, 20 000
+    round trips over the pty made this one test 84 s of the suite.)"""
+    ss_direct, _ = lockstep(1.0 / RATE, 1.0 / DRIVE_RATE, serial_line=False, duration=DURATION)
+    ss_serial, efforts = lockstep(1.0 / RATE, 1.0 / DRIVE_RATE, serial_line=True,
+                                  duration=DURATION)
     print(f'lockstep steady-state error: through the serial line {ss_serial * 1e3:.3f} mm, '
           f'direct {ss_direct * 1e3:.3f} mm')
     assert ss_serial <= max(2.0 * ss_direct, ss_direct + 0.3e-3), (ss_serial, ss_direct)

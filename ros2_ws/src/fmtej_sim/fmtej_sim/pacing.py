@@ -128,7 +128,7 @@ class DelayLine:
         self._next = (t if missed else self._next) + self.period
         return True
 
-    def put(self, t: float, reading) -> None:
+    def put(self, t: float, reading: object) -> None:
         """Queue ``reading``, taken at plant time ``t``, for delivery ``latency`` later."""
         self._queue.append((t + self.latency, reading))
 
