@@ -1,5 +1,6 @@
 """The dynamics derived by sympy (fmtej_controller.derive_dynamics) and their modules."""
 
+import functools
 import math
 import traceback
 
@@ -34,7 +35,11 @@ def test_the_derived_mass_matrix_is_the_closed_form_one(arm):
                                    atol=1e-15)
 
 
-def test_the_committed_modules_are_what_the_derivation_gives(tmp_path):
+def test_the_committed_modules_are_what_the_derivation_gives(tmp_path, monkeypatch):
+    # Each module derived once (sympy: about 20 s for the six), its text then reused by the
+    # three runs of main below, which check its modes, not the derivation again.
+    monkeypatch.setattr(derive_dynamics, 'emit_source',
+                        functools.cache(derive_dynamics.emit_source))
     assert derive_dynamics.main(['--check']) == 0
     # Written elsewhere (--out), the same files; a changed one fails the check by name.
     assert derive_dynamics.main(['--out', str(tmp_path)]) == 0
