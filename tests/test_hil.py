@@ -345,8 +345,7 @@ def test_lockstep_loop_through_the_serial_line():
     """The law, the drive cycle over a real pty, the emulated MCDC and its motor, and the
     plant, stepped in lockstep (no ROS timers): the issue's bound against the same law reading
     the plant directly. At the rig's rates, as the HIL graph runs: the shoulder read (and the
-    law stepped, ``fresh_samples_only``) once per 100 Hz drive cycle. (Read every 1 ms, 20 000
-    round trips over the pty made this one test 84 s of the suite.)"""
+    law stepped, ``fresh_samples_only``) once per 100 Hz drive cycle."""
     ss_direct, _ = lockstep(1.0 / RATE, 1.0 / DRIVE_RATE, serial_line=False, duration=DURATION)
     ss_serial, efforts = lockstep(1.0 / RATE, 1.0 / DRIVE_RATE, serial_line=True,
                                   duration=DURATION)
