@@ -34,8 +34,7 @@ from std_msgs.msg import Float64MultiArray  # noqa: E402
 
 from fmtej_sim import hil  # noqa: E402
 from fmtej_sim.drive_study import lockstep  # noqa: E402
-from fmtej_sim.graph import start_node, stop_process  # noqa: E402
-from realtime import probe_priority, RT_PREFIX, RT_WHY  # noqa: E402
+from fmtej_sim.graph import realtime_prefix, start_node, stop_process  # noqa: E402
 
 DURATION = 20.0          # s of reference; case 2 settles in about 7 s on the rig
 # The controller's rate and the drive's cycle, the same in both loops (fmtej_sim.hil): a fresh
@@ -45,15 +44,14 @@ DRIVE_RATE = hil.DRIVE_RATE_HZ
 # Every node of both loops under SCHED_FIFO where this process may (root or CAP_SYS_NICE), as
 # a rig runs its control loop: at normal priority two busy processes beside the test made the
 # direct loop chatter (torque std 0.087 N m) and stalled the HIL loop for 0.2 s (measured).
+RT_PREFIX, RT_WHY = realtime_prefix(10)
+RT_PREFIX = RT_PREFIX or ()
 
 
 class Probe:
     """A node in a private context that records the loop and calls services."""
 
     def __init__(self):
-        # Below the nodes until close() (tests/realtime.py), its DDS threads too.
-        self._priority = probe_priority()
-        self._priority.__enter__()
         self.context = Context()
         rclpy.init(context=self.context)
         self.node = rclpy.create_node('fmtej_hil_probe', context=self.context)
@@ -124,7 +122,6 @@ class Probe:
         self.executor.shutdown()
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
-        self._priority.__exit__(None, None, None)
 
 
 def _run_until_duration(probe, procs):
