@@ -580,26 +580,26 @@ def analyze_bag(path: str | Path, out_dir: str | Path, name: str,
     options = dict(METRIC_OPTIONS, **(options or {}))
     torque_limit = _LAW_DEFAULTS.torque_limit if torque_limit is None else torque_limit
     folder = Path(out_dir) / name
-    series = {k: v for k, v in info.items() if k not in ('controller', 'last_status')}
+    head = {'bag': str(path), 'controller': info['controller'] or name,
+            'trajectory': trajectory_name}
+    tail = {'series': {k: v for k, v in info.items() if k not in ('controller', 'last_status')},
+            'topics': topics.counts, 'damaged': topics.damaged}
     try:
         metrics, source = bag_metrics(cols, info, trajectory, options, torque_limit, ja_min)
     except MetricsError as exc:
         if record_short:
             folder.mkdir(parents=True, exist_ok=True)
-            short = {'bag': str(path), 'controller': info['controller'] or name,
-                     'trajectory': trajectory_name, 'metrics': None, 'error': str(exc),
-                     'series': series, 'topics': topics.counts, 'damaged': topics.damaged}
+            short = {**head, 'metrics': None, 'error': str(exc), **tail}
             (folder / 'metrics.json').write_text(json.dumps(short, indent=2) + '\n')
         raise BagError(f'{path}: {exc}') from None
     folder.mkdir(parents=True, exist_ok=True)
     write_timeseries(folder / 'timeseries.csv', cols)
     record: dict[str, Any]
-    record = {'bag': str(path), 'controller': info['controller'] or name,
-              'trajectory': trajectory_name, 'metrics': metrics,
+    record = {**head, 'metrics': metrics,
               'analysis': {'torque_source': source, 'torque_limit_nm': torque_limit,
                            'ja_min_m': _LAW_DEFAULTS.ja_min if ja_min is None else ja_min,
                            **options},
-              'series': series, 'topics': topics.counts, 'damaged': topics.damaged}
+              **tail}
     (folder / 'metrics.json').write_text(json.dumps(record, indent=2) + '\n')
     if plots:
         from fmtej_sim import plots as plotting   # matplotlib only when plotting
