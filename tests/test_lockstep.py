@@ -30,6 +30,7 @@ from fmtej_sim.scenario import apply_override, load_scenario, parse  # noqa: E40
 SCENARIO = ('case1', 'table5', 'fmtej')
 STOP_S = 6.0        # how long a node is stopped (s of wall time)
 TIMEOUT_S = 5.0     # the plant's lockstep_timeout_s in these runs: shorter than STOP_S
+HOLD_LIMIT_S = 60.0  # the longest a node is held stopped waiting for the plant to give up
 
 
 def _scenario(duration):
@@ -64,21 +65,27 @@ def _pid(out, executable):
 
 
 @contextlib.contextmanager
-def _stopped_at(out, executable, sim_time_s):
-    """Stop the graph's node ``executable`` for STOP_S once the plant reports ``sim_time_s``
-    of sim time; yields a list that holds the wall time of the stop once it happened."""
+def _stopped_at(out, executable, sim_time_s, until=None):
+    """Stop the graph's node ``executable`` once the plant reports ``sim_time_s`` of sim time,
+    for STOP_S or, with ``until``, until the plant's log holds ``until`` (at most
+    HOLD_LIMIT_S); yields a list that holds the wall time of the stop once it happened."""
     stopped = []
+    log = out / 'plant.log'
 
     def stop():
         end = time.monotonic() + 120.0
         while time.monotonic() < end:
-            log = out / 'plant.log'
             if log.exists() and f'sim time {sim_time_s:.1f} s of' in log.read_text():
                 pid = _pid(out, executable)
                 if pid is not None:
                     os.kill(pid, signal.SIGSTOP)
                     stopped.append(time.monotonic())
-                    time.sleep(STOP_S)
+                    if until is None:
+                        time.sleep(STOP_S)
+                    else:
+                        while (time.monotonic() - stopped[0] < HOLD_LIMIT_S
+                               and until not in log.read_text()):
+                            time.sleep(0.05)
                     os.kill(pid, signal.SIGCONT)
                 return
             time.sleep(0.02)
@@ -88,7 +95,7 @@ def _stopped_at(out, executable, sim_time_s):
     try:
         yield stopped
     finally:
-        thread.join(timeout=STOP_S + 130.0)
+        thread.join(timeout=HOLD_LIMIT_S + 130.0)
 
 
 def test_a_stopped_plant_is_not_a_missing_answer(tmp_path):
@@ -110,9 +117,13 @@ def test_a_stopped_plant_is_not_a_missing_answer(tmp_path):
 def test_a_controller_that_does_not_answer_stops_the_run_loudly(tmp_path, capsys):
     """The controller stopped for longer than the plant's timeout: the plant does not step on
     with a stale command; it stops the run with an error naming the controller, fmtej-graph
-    exits 3, and metrics.json counts the timeout."""
+    exits 3, and metrics.json counts the timeout. The controller stays stopped until the plant
+    has given up: the timeout counts only the time the plant itself ran (a stall of the plant
+    longer than a second, its log's 'did not run' warning, is not the controller's), so no
+    fixed length of stop is sure to outlast it."""
     out = tmp_path / 'run'
-    with _stopped_at(out, 'controller_node', 2.0) as stopped:
+    with _stopped_at(out, 'controller_node', 2.0, until='the controller did not answer') \
+            as stopped:
         status = graph.main(['--scenario', SCENARIO[0], '--plant', SCENARIO[1],
                              '--controller', SCENARIO[2], '--duration', '6',
                              '--lockstep-timeout', str(TIMEOUT_S), '--out', str(out)])
@@ -125,6 +136,8 @@ def test_a_controller_that_does_not_answer_stops_the_run_loudly(tmp_path, capsys
     counts = graph.lockstep_counts(plant_log)
     assert counts is not None and counts['timeouts'] == 1, plant_log[-2000:]
     assert counts['answers'] == counts['ticks'] - 1         # the tick nobody answered
+    # The controller resumed right after the timeout: its late answer is not taken.
+    assert 'came after' not in plant_log.split('did not answer')[-1], plant_log[-2000:]
     record = json.loads((out / 'analysis' / 'bag' / 'metrics.json').read_text())
     assert record['lockstep'] == counts
     # The bag holds the run up to the stop, every law step of it: ~2 s, not 6 (on a slow

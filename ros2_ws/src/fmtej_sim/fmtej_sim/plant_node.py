@@ -215,8 +215,8 @@ class PlantNode(Node):
 
     def _on_answer(self, msg):
         """Lockstep: the controller's answer (fmtej/state) to the open tick."""
-        if self._waiting is None:
-            return
+        if self._waiting is None or self._timeouts:
+            return                      # no open tick, or the run stopped at a timeout
         try:
             values = dict(zip(msg.name, msg.position))
             tick, tau, commanded = values['tick'], values['tau_cmd'], values['commanded']
@@ -322,6 +322,9 @@ class PlantNode(Node):
             return True
         if gap > 1.0:
             self._waiting = (self._waiting[0], self._waiting[1] + gap)
+            self.get_logger().warn(f'this node did not run for {gap:.2f} s of wall time while '
+                                   f'tick {self._waiting[0]} waited: not counted against the '
+                                   'controller')
         if now - self._waiting[1] < self._lockstep_timeout:
             return False
         self._timeouts += 1
