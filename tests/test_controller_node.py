@@ -218,11 +218,12 @@ def spin_for(g, seconds):
 
 def step_on(g, q, qd, seconds, timeout=2.0):
     """Publish a sample stamped ``seconds`` and spin until the node has taken it up (stepped
-    on it or refused it), then 30 ms more for its command to arrive; the last command."""
-    sampled = g['node']._sampled
+    on it or refused it, at the door or in the step), then 30 ms more for its command to arrive; the last command."""
+    sampled, sup = g['node']._sampled, g['node']._sup
+    refused = sup.refused_inputs
     publish_stamped(g, q, qd, seconds)
     deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline and not any(
+    while time.monotonic() < deadline and sup.refused_inputs < refused + 2 and not any(
             v is not None and abs(v - seconds) < 1e-6
             for v in (sampled._last_stamp, sampled._refused)):
         g['executor'].spin_once(timeout_sec=0.005)
@@ -230,68 +231,117 @@ def step_on(g, q, qd, seconds, timeout=2.0):
     return g['commands'][-1]
 
 
-@pytest.mark.parametrize('bad, word', [(1000.0, 'more than'), (5.0, 'more than'),
-                                       (-0.2, 'not newer')])
-def test_a_jumped_or_backward_stamp_is_refused_with_zero_torque_and_recovered_from(
-        graph, bad, word):
-    """Issue #13: a shoulder sample stamped in the future or behind the last one is refused
-    (zero torque, a WARN status naming the reason), nothing is integrated over it, and the
-    next good sample steps the law again as a first step (over the nominal period), also when
-    every later sample keeps the jump (a stall longer than the stale timeout, a drive whose
-    clock restarted: a stalled HIL run refused every sample after one such gap)."""
+def _integral(node):
+    return node._controller.accumulators()[0][0]
+
+
+def _reenable(node):
+    """Disable and enable the controller through its ~/enable service's callback."""
+    from std_srvs.srv import SetBool
+    for flag in (False, True):
+        node._on_enable(SetBool.Request(data=flag), SetBool.Response())
+
+
+@pytest.mark.parametrize('bad', [1000.0, 5.0])
+def test_a_stamp_in_the_future_is_refused_and_locks_out_older_samples_until_reenabled(graph,
+                                                                                     bad):
+    """Issue #13: a shoulder sample stamped in the future is refused (zero torque, a WARN
+    status naming the reason) and nothing is integrated over it. Issue #25: stamps must
+    increase, so the samples stamped before it are refused at the door (zero torque) until
+    the controller is disabled and enabled; then the next good sample steps the law again as
+    a first step (over the nominal period)."""
     node = graph['node']
     t0 = 100.0
     q, qd = [-0.68, 1.57], [0.0, 0.0]
     for k in range(5):                               # good samples every 5 ms
         assert step_on(graph, q, qd, t0 + 0.005 * k) != [0.0]
-    integral = node._controller._integral[0]
+    integral = _integral(node)
     assert step_on(graph, q, qd, t0 + 0.02 + bad) == [0.0]    # the bad one
-    assert word in node._sup.status and 'zero torque' in node._sup.status
-    assert node._controller._integral[0] == integral  # nothing integrated over it
+    assert 'more than' in node._sup.status and 'zero torque' in node._sup.status
+    assert _integral(node) == integral                # nothing integrated over it
     spin_for(graph, 0.6)                              # the 0.5 s diagnostics period
     assert any('refused a sample' in m for m in graph['diagnostics'])
-    command = step_on(graph, q, qd, t0 + 0.025)      # the next good sample
+    assert step_on(graph, q, qd, t0 + 0.025) == [0.0]   # older than the newest accepted
+    assert 'not newer than the newest accepted' in node._sup.status
+    _reenable(node)
+    command = step_on(graph, q, qd, t0 + 0.03)      # the next good sample
     assert command != [0.0] and node._sup.status == 'running'
-    # It integrated over 5 ms (the nominal period of a first step), not over the jump: at most
-    # kI |e| dt with |e| <= 0.2 m.
-    step = node._controller._integral[0] - integral
+    # A first step: it integrated over at most 5 ms: at most kI |e| dt with |e| <= 0.2 m.
+    step = _integral(node) - integral
     assert abs(step) <= 0.005 * abs(node._controller.config.ki) * 0.2 + 1e-9
 
 
-@pytest.mark.parametrize('jump', [1000.0, 5.0, -0.2])
-def test_a_sensor_clock_that_really_jumped_is_followed_after_one_refusal(graph, jump):
-    """The stamps jump once and go on from there (a drive restarted, a process stalled longer
-    than the stale timeout): the first sample after the jump is refused, the next one steps
-    the law as a first step, and the samples after it step it again."""
+@pytest.mark.parametrize('jump', [1000.0, 5.0])
+def test_a_sensor_clock_that_really_jumped_ahead_is_followed_after_one_refusal(graph, jump):
+    """The stamps jump ahead once and go on from there (a drive restarted, a process stalled
+    longer than the stale timeout): the first sample after the jump is refused, the next one
+    steps the law as a first step, and the samples after it step it again."""
     node = graph['node']
     q, qd = [-0.68, 1.57], [0.0, 0.0]
     for k in range(5):
         assert step_on(graph, q, qd, 100.0 + 0.005 * k) != [0.0]
     assert step_on(graph, q, qd, 100.02 + jump) == [0.0] and 'refused' in node._sup.status
-    integral = node._controller._integral[0]
+    integral = _integral(node)
     for k in range(1, 4):
         command = step_on(graph, q, qd, 100.02 + jump + 0.005 * k)
         assert command != [0.0] and node._sup.status == 'running', node._sup.status
     # Three steps of 5 ms each, nothing over the jump.
-    step = node._controller._integral[0] - integral
+    step = _integral(node) - integral
     assert abs(step) <= 3 * 0.005 * abs(node._controller.config.ki) * 0.2 + 1e-9
 
 
-def test_samples_whose_stamp_never_advances_are_refused(graph):
+def test_stamps_that_go_back_are_refused_at_the_door_whatever_came_before(graph):
+    """Issue #25: a sample not newer than the newest accepted one is refused before it touches
+    any state (zero torque, WARN), also when the stamps go on from there (every one of them,
+    not every other); the next sample newer than the newest steps the law."""
+    node = graph['node']
+    q, qd = [-0.68, 1.57], [0.0, 0.0]
+    for k in range(5):
+        assert step_on(graph, q, qd, 100.0 + 0.005 * k) != [0.0]
+    integral = _integral(node)
+    for k in range(4):                                # 99.8, 99.805, ...: all behind
+        assert step_on(graph, q, qd, 99.8 + 0.005 * k) == [0.0]
+        assert 'not newer than the newest accepted' in node._sup.status
+    assert _integral(node) == integral
+    assert node._sup.refused_inputs == 2 * 4          # each shoulder and elbow message
+    assert step_on(graph, q, qd, 100.025) != [0.0] and node._sup.status == 'running'
+
+
+@pytest.mark.parametrize('position, rate', [(math.inf, 0.0), (math.nan, 0.0), (0.1, math.inf)])
+def test_a_non_finite_elbow_is_refused_and_the_next_good_sample_commands(graph, position,
+                                                                        rate):
+    """Issue #25: an infinite or NaN value is refused at the door (zero torque, WARN); the
+    law and its state never see it, and the next good sample commands at once."""
+    from builtin_interfaces.msg import Time as TimeMsg
+    node = graph['node']
+    q, qd = [-0.68, 1.57], [0.0, 0.0]
+    for k in range(5):
+        assert step_on(graph, q, qd, 100.0 + 0.005 * k) != [0.0]
+    integral = _integral(node)
+    msg = JointState(name=['elbow'], position=[position], velocity=[rate])
+    msg.header.stamp = TimeMsg(sec=100, nanosec=22_000_000)
+    graph['elbow'].publish(msg)
+    deadline = time.monotonic() + 2.0
+    while node._sup.refused_inputs == 0 and time.monotonic() < deadline:
+        graph['executor'].spin_once(timeout_sec=0.005)
+    spin_for(graph, 0.03)
+    assert graph['commands'][-1] == [0.0] and 'not finite' in node._sup.status
+    assert _integral(node) == integral
+    assert step_on(graph, q, qd, 100.025) != [0.0] and node._sup.status == 'running'
+
+
+def test_samples_stamped_zero_are_refused(graph):
+    """An unset stamp (0) on a node that runs on the wall clock: refused at the door."""
+    node = graph['node']
     q, qd = [-0.68, 1.57], [0.0, 0.0]
     for _ in range(3):
         publish_stamped(graph, q, qd, 0.0)            # all-zero stamps
         spin_for(graph, 0.02)
-    deadline = time.monotonic() + 2.0
-    while ('stamp has not advanced' not in graph['node']._sup.status
-           and time.monotonic() < deadline):
-        publish_stamped(graph, q, qd, 0.0)
-        spin_for(graph, 0.02)
-    assert 'stamp has not advanced' in graph['node']._sup.status
+    assert 'unset stamp' in node._sup.status and node._sup.refused_inputs == 6
     deadline = time.monotonic() + 1.0                 # the refusal's zero, on its way
-    while graph['commands'][-1] != [0.0] and time.monotonic() < deadline:
+    while graph['commands'][-1:] != [[0.0]] and time.monotonic() < deadline:
         graph['executor'].spin_once(timeout_sec=0.01)
-    assert graph['commands'][-1] == [0.0]
+    assert graph['commands'] and set(map(tuple, graph['commands'])) == {(0.0,)}
 
 
 def test_use_sim_time_cannot_be_changed_on_a_running_controller(graph):
@@ -407,10 +457,11 @@ def test_run_node_reports_a_bad_setting_as_status_2_and_a_fault_while_spinning_a
                          indirect=True)
 def test_joint_names_are_a_parameter(graph):
     """A rig whose drivers name the joints otherwise: the node reads the names it is given
-    (and holds, naming the joint, while only the default names come)."""
+    (and refuses, naming its joints, the messages that name only the default ones)."""
     publish_state(graph, [-0.68, 1.57], [0.0, 0.0])        # 'shoulder' and 'elbow'
     spin_for(graph, 0.1)
-    assert 'no j_active measurement' in graph['node']._sup.status
+    assert ("names none of the joints ['j_active', 'j_free']"
+            in graph['node']._sup.status)
     stamp = graph['peer'].get_clock().now().to_msg()
     for pub, name, q in ((graph['shoulder'], 'j_active', -0.68),
                          (graph['elbow'], 'j_free', 1.57)):

@@ -21,9 +21,9 @@ Q = [-0.68, 1.57]
 STALE = 0.05
 
 
-def make(trajectory='case2', lockstep=False, limits=None, pace=None):
+def make(trajectory='case2', lockstep=False, limits=None, pace=None, law='fmtej'):
     clock, steady = ManualClock(100.0), ManualClock(5.0)
-    law = TaskSpaceController(ARM, law_config('fmtej', dt=0.001))
+    law = TaskSpaceController(ARM, law_config(law, dt=0.001))
     sampled = SampledController(law, 0.001)
     ref = ReferenceSource(PAPER_TRAJECTORIES[trajectory]() if trajectory else None, ARM)
     sup = Supervisor(sampled, ref, ('shoulder', 'elbow'), clock, steady, STALE, 10.0,
@@ -69,17 +69,16 @@ def test_in_lockstep_every_held_tick_carries_its_zero():
     assert all(sup.tick(100.0 + k * 1e-3).zero for k in range(5))
 
 
-@pytest.mark.parametrize('stamp, word', [(99.999, 'not newer'), (100.2, 'more than')])
-def test_a_stamp_going_back_or_jumping_is_refused_and_the_next_good_one_steps(stamp, word):
+def test_a_stamp_jumping_beyond_the_stale_timeout_is_refused_and_the_next_good_one_steps():
     sup, clock, _ = make()
     sample(sup, clock, 100.0)
     assert sup.tick(100.0).out is not None
     clock.t = 100.001
-    sample(sup, clock, stamp)
+    sample(sup, clock, 100.2)
     refused = sup.tick(100.001)
-    assert refused.zero and refused.refused and word in sup.status
+    assert refused.zero and refused.refused and 'more than' in sup.status
     clock.t = 100.002
-    sample(sup, clock, stamp + 0.001)
+    sample(sup, clock, 100.201)
     recovered = sup.tick(100.002)
     assert recovered.out is not None and sup.status == 'running'
     # Nothing was integrated over the bad stamp: the step after it is a first step.
@@ -87,18 +86,103 @@ def test_a_stamp_going_back_or_jumping_is_refused_and_the_next_good_one_steps(st
     assert abs(recovered.out.internals['integral'][0]) < 1e-3
 
 
-def test_samples_whose_stamp_never_advances_are_refused_after_the_stale_timeout():
+def _law_state(sup):
+    law = sup.sampled.controller
+    return law.accumulators(), list(law._filtered), list(sup.sampled.q), sup.sampled.stamps[:]
+
+
+@pytest.mark.parametrize('names, positions, velocities, ns, why', [
+    (['shoulder'], [math.inf], [0.0], 100_002_000_000, 'not finite'),
+    (['elbow'], [1.57], [math.nan], 100_002_000_000, 'not finite'),
+    (['shoulder'], [], [], 100_002_000_000, '0 positions'),
+    (['shoulder', 'elbow'], [0.1], [0.0, 0.0], 100_002_000_000, '1 positions'),
+    (['gripper'], [0.1], [0.0], 100_002_000_000, 'names none of the joints'),
+    (['shoulder', 'shoulder'], [0.1, 0.2], [0.0, 0.0], 100_002_000_000, 'named twice'),
+    (['shoulder'], [-0.68], [0.0], 0, 'unset stamp'),
+    (['shoulder'], [-0.68], [0.0], 100_001_000_000, 'not newer than the newest'),
+    (['elbow'], [1.57], [0.0], 99_000_000_000, 'not newer than the newest'),
+])
+@pytest.mark.parametrize('law', ['fmtej', 'fmtej_rig'])
+def test_a_bad_measurement_is_refused_at_the_door_and_touches_no_state(
+        names, positions, velocities, ns, why, law):
+    """Issue #25: refused before it reaches the samples, the observer (fmtej_rig's) or the
+    law; zero torque at once with the reason, and the next good sample steps on from the last
+    good state, with the torque the same steps give when the bad message never came."""
+    def run(bad):
+        sup, clock, _ = make(law=law)
+        taus = []
+        for k in range(3):
+            clock.t = 100.0 + k * 1e-3
+            sample(sup, clock, clock.t)
+            taus.append(sup.tick(clock.t).out.tau[0])
+        before = _law_state(sup)
+        if bad:
+            reason = sup.store(names, positions, velocities, ns)
+            assert reason is not None and why in reason, reason
+            assert _law_state(sup) == before
+            result = sup.refuse_input(reason)
+            assert result.zero and result.refused and why in sup.status
+            assert sup.tick(clock.t + 5e-4) == (None, False, False)  # nothing fresh to step on
+        clock.t = 100.003
+        sample(sup, clock, clock.t)
+        resumed = sup.tick(clock.t)
+        assert resumed.out is not None and sup.status == 'running'
+        return taus + [resumed.out.tau[0]], sup.refused_inputs
+    clean, none_refused = run(False)
+    taus, refused = run(True)
+    assert none_refused == 0 and refused == 1
+    assert taus == clean
+
+
+def test_stamps_that_run_backwards_never_step_the_law():
+    """Issue #25's probe: shoulder samples stamped 1e6 - k x 5 ms. Once the first is taken every
+    later one is refused, whatever the one before it was: one law step, not every other."""
+    sup, clock, steady = make()
+    steps = refusals = zeros = 0
+    for k in range(300):
+        clock.t = steady.t = 100.0 + k * 5e-3
+        stamp_ns = int(round((1e6 - k * 5e-3) * 1e9))
+        results = []
+        for name, q in (('shoulder', Q[0]), ('elbow', Q[1])):
+            reason = sup.store([name], [q], [0.0], stamp_ns)
+            if reason is not None:
+                refusals += 1
+                results.append(sup.refuse_input(reason))
+        results.append(sup.tick(clock.t))
+        steps += sum(r.out is not None for r in results)
+        zeros += sum(r.zero for r in results)
+    assert steps == 1 and refusals == 2 * 299
+    # The zero is repeated at the hold interval (20 ms, on this 5 ms grid every 4th or 5th
+    # sample) over the 1.495 s, not once per bad message (598).
+    assert 1.495 / 0.025 <= zeros <= 1.495 / 0.02 + 1
+
+
+def test_a_repeated_stamp_is_refused_at_the_door_and_the_samples_go_stale():
     sup, clock, _ = make()
     sample(sup, clock, 100.0)
     assert sup.tick(100.0).out is not None
+    zeros = []
     for k in range(1, 60):                        # fresh arrivals, frozen stamp, for 59 ms
         clock.t = 100.0 + k * 1e-3
-        sample(sup, clock, 100.0)
+        assert 'not newer' in sup.store(['shoulder'], [Q[0]], [0.0], 100_000_000_000)
         result = sup.tick(clock.t)
-        if result.refused:
-            break
-    assert result.refused and 'stamp has not advanced' in sup.status
-    assert clock.t == pytest.approx(100.0 + STALE + 1e-3)
+        assert result.out is None
+        if result.zero:
+            zeros.append(clock.t)
+    assert 'shoulder measurement is stale' in sup.status
+    assert zeros and zeros[0] == pytest.approx(100.0 + STALE + 1e-3)
+
+
+def test_enabling_again_takes_a_source_whose_clock_restarted():
+    sup, clock, _ = make()
+    sample(sup, clock, 100.0)
+    assert sup.tick(100.0).out is not None
+    clock.t = 100.001
+    assert sup.store(['shoulder'], [Q[0]], [0.0], 1_000_000) is not None
+    sup.enable(False)
+    sup.enable(True)
+    sample(sup, clock, 0.001)
+    assert sup.tick(100.001).out is not None
 
 
 def test_disabled_holds_and_enabling_starts_a_fresh_step_and_reference():
@@ -143,11 +227,8 @@ def test_setpoints_hold_where_the_arm_is_then_move_to_each_target():
             ref.set_target(bad, 120.0, 10.0)
 
 
-def test_unknown_joint_names_are_kept_but_not_fed_to_the_law():
+def test_joint_names_must_be_distinct():
     sup, clock, _ = make()
-    sup.store(['gripper'], [0.1], [0.0], 100_000_000_000)
-    result = sup.tick(100.0)
-    assert 'gripper' in sup.samples and result.zero and 'no shoulder measurement' in sup.status
     with pytest.raises(ValueError, match='distinct'):
         Supervisor(sup.sampled, sup.reference, ('a', 'a'), clock, clock, STALE, 10.0)
 

@@ -159,7 +159,8 @@ class ControllerNode(Node):
                                limits=shoulder_limits(gp('position_limits_rad').value,
                                                       gp('velocity_limit_radps').value),
                                pace=None if self._lockstep else law_step_pace(
-                                   gp('stale_timeout_s').value, 1.0 / self._period))
+                                   gp('stale_timeout_s').value, 1.0 / self._period),
+                               zero_stamp_valid=self._sim_clock)
         # Live parameter changes from here on (every parameter is declared by now).
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
@@ -229,13 +230,19 @@ class ControllerNode(Node):
         return ns_to_time(time.time_ns())
 
     def _store(self, msg):
-        self._sup.store(msg.name, msg.position, msg.velocity, stamp_to_ns(msg.header.stamp))
+        """Take a joint message (True), or refuse it at the door: zero torque, WARN (False)."""
+        reason = self._sup.store(msg.name, msg.position, msg.velocity,
+                                 stamp_to_ns(msg.header.stamp))
+        if reason is not None:
+            self._send(self._sup.refuse_input(reason))
+            return False
         if self._armed:
             if self._timer.is_canceled():
                 self._timer.reset()          # the next tick, one period from now
             self._quiet.reset()              # the stale rule's deadline, from now
         if self._ticks.pending is not None:
             self._answer_tick()
+        return True
 
     def _on_tick(self, msg):
         """
@@ -271,10 +278,9 @@ class ControllerNode(Node):
     def _on_shoulder(self, msg, info):
         if not self._inputs['joint_states'].admit(info.get('publication_sequence_number')):
             return                   # a flood: dropped before any work (counted)
-        self._store(msg)
         # On the sample: a flood of fresh stamps steps the law no faster than the guard
         # admits them (max_input_rate_hz).
-        if self._on_sample:
+        if self._store(msg) and self._on_sample:
             self._control(self._now())
 
     def _on_elbow(self, msg, info):
@@ -359,11 +365,11 @@ class ControllerNode(Node):
         return result
 
     def _send(self, result):
-        """Return the command of a tick's result: the law's, or a hold's or a refusal's zero."""
+        """Send the command of a tick's result: the law's, or a hold's or a refusal's zero."""
+        if result.refused:
+            self.get_logger().warn(self._sup.status, throttle_duration_sec=1.0)
         if result.zero:
             self._publish_command([0.0])
-            if result.refused:
-                self.get_logger().warn(self._sup.status, throttle_duration_sec=1.0)
             return
         out = result.out
         if out is None:
@@ -426,6 +432,7 @@ class ControllerNode(Node):
         message = '; '.join([self._sup.status, *floods])
         ok = self._sup.status == 'running' and not floods
         values = {'controller': self.get_parameter('controller').value, 'steps': self._steps,
+                  'refused_measurements': self._sup.refused_inputs,
                   **self._timing.summary(1.0 / self._period), **inputs}
         self._diag_pub.publish(diagnostics_message(
             self, 'fmtej_controller', message, values,

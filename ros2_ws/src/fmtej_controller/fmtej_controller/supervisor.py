@@ -9,9 +9,13 @@ and the rules around the law's step (:class:`fmtej_controller.sampling.SampledCo
   the node's clock), or the law refuses a measurement (not finite); the zero is sent at once
   and then every ``hold_repeat_s`` of steady time while that lasts (every tick in lockstep,
   where each tick is answered);
+- **refusal at the door** (:meth:`Supervisor.judge`): a joint message with a value that is
+  not finite, wrong lengths, none of the controller's joints, an unset stamp, or a stamp not
+  newer than the newest accepted one of a joint it names touches no state; zero torque at once
+  (then at most every ``hold_repeat_s`` while bad messages keep coming), and the next good
+  sample steps on from the last good state;
 - **refusal**: zero torque at once, and the next fresh sample a first step, when the active
-  joints' stamp is not newer than the last step's, jumps by more than the stale timeout, or has
-  not advanced for the stale timeout while samples keep coming;
+  joints' stamp jumps by more than the stale timeout since the last step's;
 - **watchdog**: zero torque when no sample came for a wall-clock timeout, which the steps
   cannot notice themselves when the node's clock stops with the data (sim time).
 
@@ -168,13 +172,15 @@ class Supervisor:
         would step on (node time): while it finds the loop behind (gaps between law steps
         over the stale timeout, repeatedly) every tick holds, saying so with the figures, and
         :attr:`pace_level` is ``'warn'``, then ``'error'``. None: no watch (lockstep).
+    :param zero_stamp_valid: a stamp of 0 is an instant (a sim clock's start), not an unset
+        stamp (:meth:`judge`).
     """
 
     def __init__(self, sampled: Any, reference: ReferenceSource, joint_names: tuple[str, ...],
                  clock: Callable[[], float], steady: Callable[[], float],
                  stale_timeout: float, setpoint_rate: float, lockstep: bool = False,
                  hold_repeat_s: float = HOLD_REPEAT_S, limits: JointLimits | None = None,
-                 pace: PaceWatch | None = None):
+                 pace: PaceWatch | None = None, zero_stamp_valid: bool = False):
         self.sampled = sampled
         self.reference = reference
         self.joint_names = tuple(joint_names)
@@ -194,30 +200,80 @@ class Supervisor:
         self.status = 'starting'
         # name -> (position, velocity, receive time s, stamp s, stamp ns)
         self.samples: dict[str, tuple[float, float, float, float, int]] = {}
+        self._newest = [-1] * len(self.joint_names)  # newest accepted stamp per joint (ns)
+        self.zero_stamp_valid = zero_stamp_valid
+        self.refused_inputs = 0
         self.last_tau: list[float] | None = None     # the last command computed
-        self._last_step_time: float | None = None    # node time of the last law step (s)
         self._held_at: float | None = None  # steady time of the last zero sent while holding
         self.last_input = self.last_tick = steady()
 
     # --- inputs ----------------------------------------------------------------------------
 
     def store(self, names: Sequence[str], positions: Sequence[float],
-              velocities: Sequence[float], stamp_ns: int) -> None:
-        """One joint message: its names, positions (rad), rates (rad/s) and stamp (ns)."""
+              velocities: Sequence[float], stamp_ns: int) -> str | None:
+        """
+        Take one joint message: its names, positions (rad), rates (rad/s) and stamp (ns).
+
+        Return None once taken, or why it was refused (:meth:`judge`); a refused message
+        touches no state (no sample, no observer), the status says why, and the caller sends
+        the zero of :meth:`refuse_input` when it returns a result that asks for one.
+        """
+        reason = self.judge(names, positions, velocities, stamp_ns)
+        if reason is not None:
+            self.refused_inputs += 1
+            return reason
         now = self.clock()
         self.last_input = self.steady()
         stamp = ns_to_time(stamp_ns)
         joints, q, qd = [], [], []
-        for i, name in enumerate(names):
-            pos = positions[i] if i < len(positions) else math.nan
-            vel = velocities[i] if i < len(velocities) else math.nan
+        for name, pos, vel in zip(names, positions, velocities):
+            j = self._index.get(name)
+            if j is None:
+                continue
             self.samples[name] = (pos, vel, now, stamp, stamp_ns)
-            if name in self._index:
-                joints.append(self._index[name])
-                q.append(pos)
-                qd.append(vel)
-        if joints:
-            self.sampled.observe(joints, q, qd, stamp)
+            self._newest[j] = stamp_ns
+            joints.append(j)
+            q.append(pos)
+            qd.append(vel)
+        self.sampled.observe(joints, q, qd, stamp)
+        return None
+
+    def judge(self, names: Sequence[str], positions: Sequence[float],
+              velocities: Sequence[float], stamp_ns: int) -> str | None:
+        """
+        Return why a joint message must not touch any state, or None when it may.
+
+        Refused: a position or rate missing for a name (wrong lengths), a duplicated name, no
+        joint of :attr:`joint_names` named (other names, such as the camera's
+        ``shoulder_vision``, are passed over), a value of a joint of :attr:`joint_names` that
+        is not finite, a stamp at or before 0 (an unset stamp; on a sim clock, which starts
+        at 0, only before 0), and a stamp not newer than the newest accepted sample of a joint
+        it names, whatever came in between (only :meth:`enable` forgets those stamps, so a
+        source whose clock restarted is taken again after a disable and enable).
+        """
+        if len(positions) != len(names) or len(velocities) != len(names):
+            return (f'{len(names)} names with {len(positions)} positions and '
+                    f'{len(velocities)} rates (one of each per name)')
+        if len(set(names)) != len(names):
+            return f'a joint named twice in {list(names)}'
+        known = [(self._index[name], pos, vel) for name, pos, vel
+                 in zip(names, positions, velocities) if name in self._index]
+        if not known:
+            return (f'it names none of the joints {list(self.joint_names)} '
+                    f'(names {list(names)})')
+        for j, pos, vel in known:
+            if not (math.isfinite(pos) and math.isfinite(vel)):
+                return (f'{self.joint_names[j]} position {pos} rad, rate {vel} rad/s: not '
+                        'finite')
+        if stamp_ns < 0 or (stamp_ns == 0 and not self.zero_stamp_valid):
+            return f'stamped {ns_to_time(stamp_ns):.9f} s (an unset stamp)'
+        for j, *_ in known:
+            if stamp_ns <= self._newest[j]:
+                return (f'{self.joint_names[j]} stamped {ns_to_time(stamp_ns):.6f} s, not '
+                        f'newer than the newest accepted '
+                        f'({ns_to_time(self._newest[j]):.6f} s); if its source restarted '
+                        'its clock, disable and enable the controller')
+        return None
 
     def stamp_ns(self, joint: int) -> int:
         """Stamp (ns) of the newest sample of joint ``joint``, -1 before any."""
@@ -235,6 +291,7 @@ class Supervisor:
     def enable(self, enabled: bool) -> None:
         """Enable (the next sample starts a fresh law step and reference) or disable."""
         self.enabled = bool(enabled)
+        self._newest = [-1] * len(self.joint_names)
         if self.pace is not None:
             self.pace.reset(None)
             self._paced, self.pace_level = None, 'ok'
@@ -271,17 +328,12 @@ class Supervisor:
             return self.hold(reason)
         if not self.reference.started:
             self.reference.start(now, measured[0], self.setpoint_rate)
-        timeout = self.stale_timeout
         if self.pace is not None and self._behind(now):
             return self.hold(f'falling behind: {self.pace.reason}')
         if not self.sampled.due():
             # No new sample: the plant or drive holds the last command, for as long as the
-            # samples are late by the stale timeout; samples that keep coming with a stamp
-            # that does not advance (all zero, or frozen) are refused after that long.
-            if self._last_step_time is not None and now - self._last_step_time > timeout:
-                self._last_step_time = now
-                return self.refuse(f'shoulder samples arrive but their stamp has not advanced '
-                                   f'for {timeout:g} s')
+            # samples are late by the stale timeout (samples whose stamp does not advance are
+            # refused at the door and so go stale).
             return NOTHING
         # At a soft limit the law's accumulators are kept, to be put back if the limit zeroes
         # this step's torque (the neural network has none that this covers).
@@ -290,7 +342,7 @@ class Supervisor:
                 and hasattr(law, 'accumulators')
                 and at_limit(measured[0][0], measured[1][0], self.limits) else None)
         try:
-            out = self.sampled.step(now, self.reference.at, max_dt=timeout)
+            out = self.sampled.step(now, self.reference.at, max_dt=self.stale_timeout)
         except SampleRefused as exc:
             # Zero torque and say why; the next sample is a first step (the nominal period),
             # so nothing is integrated over the bad stamp.
@@ -307,7 +359,6 @@ class Supervisor:
                     law.restore_accumulators(kept)    # no wind-up against the limit
                 self.sampled.commanded(out.tau, now)  # the observer: what really goes out
         self.last_tau = out.tau
-        self._last_step_time = now
         self._held_at = None
         return TickResult(out, False, False)
 
@@ -346,6 +397,24 @@ class Supervisor:
             self.sampled.commanded([0.0], self.clock())
             return TickResult(None, True, False)
         return NOTHING
+
+    def refuse_input(self, reason: str) -> TickResult:
+        """
+        Refuse a measurement at the door (:meth:`store`): zero torque, the reason at WARN.
+
+        The law, the observer and the samples keep their last good state, so the next good
+        sample steps on as if the refused one had never come. The zero goes out at once and
+        then at most every ``hold_repeat_s`` while bad messages keep coming (a flood of them
+        does not become a flood of commands).
+        """
+        self.status = f'refused a measurement: {reason}: commanding zero torque'
+        self.last_tau = None
+        steady = self.steady()
+        if self._held_at is not None and steady - self._held_at < self.hold_repeat_s:
+            return TickResult(None, False, True)
+        self._held_at = steady
+        self.sampled.commanded([0.0], self.clock())
+        return TickResult(None, True, True)
 
     def refuse(self, reason: str) -> TickResult:
         """Refuse a sample: zero torque now, and the reason at WARN."""
