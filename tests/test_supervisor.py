@@ -9,7 +9,7 @@ import pytest
 from fmtej_controller.arm import forward_kinematics, uniform_arm
 from fmtej_controller.laws import law_config, TaskSpaceController
 from fmtej_controller.safety import JointLimits
-from fmtej_controller.sampling import SampledController
+from fmtej_controller.sampling import SampledController, stamp_problem
 from fmtej_controller.supervisor import (law_step_pace, LockstepTicks, ReferenceSource,
                                          Supervisor, TimingStats)
 from fmtej_controller.trajectories import PAPER_TRAJECTORIES
@@ -341,3 +341,10 @@ def test_law_steps_that_repeatedly_come_later_than_the_stale_timeout_hold_until_
     assert resumed and 2.0 <= resumed[0] - 105.0 < 2.05, resumed[:1]
     assert all(s for t, s, _ in back if t >= resumed[0]) and sup.pace_level == 'ok'
     assert sup.status == 'running'
+
+
+def test_the_stamp_rule_takes_zero_only_on_a_sim_clock():
+    assert stamp_problem(0, None, zero_valid=True) == ''
+    assert 'unset stamp' in stamp_problem(0, None)
+    assert 'unset stamp' in stamp_problem(-5, None, zero_valid=True)
+    assert 'not newer' in stamp_problem(7, 7) and stamp_problem(8, 7) == ''

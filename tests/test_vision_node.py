@@ -2,7 +2,8 @@
 
 A peer node publishes frames of the simulated rig camera (fmtej_sim.camera) on
 ``camera/image_raw`` and checks what the node publishes against the angles it rendered; bad
-frames must give a diagnostic and no crash. Private rclpy Context, loopback only
+frames must give a diagnostic and no crash, and a frame stamped 0 or not newer than the newest
+accepted one is refused before it is measured. Private rclpy Context, loopback only
 (scripts/test.sh runs in a private network namespace).
 """
 
@@ -160,6 +161,105 @@ def test_bad_frames_give_a_diagnostic_and_no_output_and_no_crash(graph, case, re
     send(graph, image_fields(graph['camera'].render([0.5, 1.0])), 6.0)
     assert spin_until(graph, lambda: graph['joints'])
     assert graph['joints'][-1].position[1] == pytest.approx(1.0, abs=math.radians(0.05))
+
+
+def latest_value(g, key):
+    """Return the value of ``key`` in the newest /diagnostics status that has it, or None."""
+    for array in reversed(g['diagnostics']):
+        for status in array.status:
+            for kv in status.values:
+                if kv.key == key:
+                    return kv.value
+    return None
+
+
+def count_measurements(node):
+    """Return a list that gets each frame the node's pipeline measures from now on."""
+    measured = []
+    measure = node._pipeline.measure
+
+    def counted(frame):
+        measured.append(frame)
+        return measure(frame)
+    node._pipeline.measure = counted
+    return measured
+
+
+def tracker_state(node):
+    return [(r._t, r._angle, r.rate) for r in node._rates]
+
+
+@pytest.mark.parametrize('stamp, said', [
+    (TimeMsg(sec=0, nanosec=0), 'frame stamped 0.000000000 s (an unset stamp)'),
+    (TimeMsg(sec=-3, nanosec=0), 'stamped -3.000000000 s (an unset stamp)'),
+])
+def test_a_frame_stamped_zero_is_refused_before_it_is_measured(graph, stamp, said):
+    node = graph['node']
+    measured = count_measurements(node)
+    msg = Image(**image_fields(graph['camera'].render([0.3, -1.2])))
+    msg.header.stamp = stamp
+    msg.header.frame_id = 'camera'
+    graph['images'].publish(msg)
+    assert spin_until(graph, lambda: latest_value(graph, 'rejected_stamp') == '1')
+    assert said in latest_value(graph, 'last_rejection')
+    assert latest_value(graph, 'accepted') == '0'
+    # Refused before any processing: not measured, the velocity filters untouched.
+    assert measured == []
+    assert tracker_state(node) == [(None, None, None)] * 2
+    # The next good frame is measured as usual: its angles, its stamp, its debug image.
+    q = (0.5, 1.0)
+    send(graph, image_fields(graph['camera'].render(q)), 6.0)
+    assert spin_until(graph, lambda: graph['joints'] and graph['poses'] and graph['debug'])
+    assert len(measured) == 1
+    # Published in order on each topic: a refused frame's output would have come first.
+    for out in (graph['joints'], graph['poses'], graph['debug']):
+        assert (out[0].header.stamp.sec, out[0].header.stamp.nanosec) == (6, 0)
+    js = graph['joints'][0]
+    assert js.position[0] == pytest.approx(q[0], abs=math.radians(0.05))
+    assert js.position[1] == pytest.approx(q[1], abs=math.radians(0.05))
+    assert list(js.velocity) == [0.0, 0.0]           # the first sample of the filters
+    assert latest_value(graph, 'rejected_stamp') == '1'
+
+
+def test_a_frame_not_newer_than_the_newest_accepted_is_refused(graph):
+    node = graph['node']
+    q0, qd = np.array([0.4, -1.0]), np.array([-1.0, 2.0])
+
+    def q_at(t):
+        return q0 + qd * (t - 10.0)
+
+    joints = graph['joints']
+    for t in (10.0, 10.1):
+        count = len(joints)
+        send(graph, image_fields(graph['camera'].render(q_at(t), qd)), t)
+        assert spin_until(graph, lambda: len(joints) > count), f'no output at {t} s'
+    measured = count_measurements(node)
+    tracker = tracker_state(node)
+    # An arm far from its path: were either frame measured, the next rate would be far off.
+    wrong = image_fields(graph['camera'].render((2.0, -2.5)))
+    send(graph, wrong, 10.05)                       # runs backwards
+    assert spin_until(graph, lambda: latest_value(graph, 'rejected_stamp') == '1')
+    assert 'stamped 10.050000 s, not newer than the newest accepted (10.100000 s)' \
+        in latest_value(graph, 'last_rejection')
+    send(graph, wrong, 10.1)                        # repeats the newest accepted stamp
+    assert spin_until(graph, lambda: latest_value(graph, 'rejected_stamp') == '2')
+    assert 'stamped 10.100000 s, not newer' in latest_value(graph, 'last_rejection')
+    assert measured == [] and tracker_state(node) == tracker
+    assert len(joints) == 2
+    # The next newer frame: its angles, and the rate over 10.1 -> 10.2 s as if no refused
+    # frame had come.
+    send(graph, image_fields(graph['camera'].render(q_at(10.2), qd)), 10.2)
+    assert spin_until(graph, lambda: len(joints) == 3)
+    assert len(measured) == 1
+    js = joints[-1]
+    assert (js.header.stamp.sec, js.header.stamp.nanosec) == (10, 200000000)
+    q = q_at(10.2)
+    assert js.position[0] == pytest.approx(q[0], abs=math.radians(0.05))
+    assert js.position[1] == pytest.approx(q[1], abs=math.radians(0.05))
+    assert js.velocity[0] == pytest.approx(qd[0], abs=0.05)
+    assert js.velocity[1] == pytest.approx(qd[1], abs=0.05)
+    assert [(j.header.stamp.sec, j.header.stamp.nanosec) for j in joints] == [
+        (10, 0), (10, 100000000), (10, 200000000)]
 
 
 def test_threshold_parameters_are_validated_live(graph):

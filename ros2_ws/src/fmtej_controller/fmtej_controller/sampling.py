@@ -58,6 +58,24 @@ def stamp_to_ns(stamp: Any) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
+def stamp_problem(stamp_ns: int, newest_ns: int | None, zero_valid: bool = False) -> str:
+    """
+    Return why a measurement stamped ``stamp_ns`` (ns) must be refused, or '' when it may pass.
+
+    The one rule of every node that takes stamped measurements (issue #25): a stamp at or
+    before 0 is an unset one (a source that does not stamp, or whose clock has not started),
+    except 0 itself on a sim clock (``zero_valid``), which starts there; and a stamp not newer
+    than the newest accepted one (``newest_ns``; None before any) is a repeat or a clock that
+    ran backwards, whatever came in between.
+    """
+    if stamp_ns < 0 or (stamp_ns == 0 and not zero_valid):
+        return f'stamped {ns_to_time(stamp_ns):.9f} s (an unset stamp)'
+    if newest_ns is not None and stamp_ns <= newest_ns:
+        return (f'stamped {ns_to_time(stamp_ns):.6f} s, not newer than the newest accepted '
+                f'({ns_to_time(newest_ns):.6f} s)')
+    return ''
+
+
 class SampleRefused(ValueError):
     """
     A sample the law must not step on (stamps that do not advance, or jump).

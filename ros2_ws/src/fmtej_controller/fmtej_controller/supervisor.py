@@ -32,7 +32,7 @@ from typing import Any, Callable, NamedTuple
 from fmtej_controller.arm import task_position
 from fmtej_controller.laws import MeasurementError
 from fmtej_controller.safety import at_limit, JointLimits, limited_torque, PaceWatch
-from fmtej_controller.sampling import ns_to_time, SampleRefused
+from fmtej_controller.sampling import ns_to_time, SampleRefused, stamp_problem
 from fmtej_controller.trajectories import (Constant, ExponentialStep, TaskTrajectory, Vector)
 import numpy as np
 
@@ -265,14 +265,14 @@ class Supervisor:
             if not (math.isfinite(pos) and math.isfinite(vel)):
                 return (f'{self.joint_names[j]} position {pos} rad, rate {vel} rad/s: not '
                         'finite')
-        if stamp_ns < 0 or (stamp_ns == 0 and not self.zero_stamp_valid):
-            return f'stamped {ns_to_time(stamp_ns):.9f} s (an unset stamp)'
         for j, *_ in known:
-            if stamp_ns <= self._newest[j]:
-                return (f'{self.joint_names[j]} stamped {ns_to_time(stamp_ns):.6f} s, not '
-                        f'newer than the newest accepted '
-                        f'({ns_to_time(self._newest[j]):.6f} s); if its source restarted '
-                        'its clock, disable and enable the controller')
+            newest = self._newest[j]
+            problem = stamp_problem(stamp_ns, newest if newest >= 0 else None,
+                                    self.zero_stamp_valid)
+            if problem:
+                return (f'{self.joint_names[j]} {problem}' + (
+                    '; if its source restarted its clock, disable and enable the controller'
+                    if newest >= 0 and stamp_ns > 0 else ''))
         return None
 
     def stamp_ns(self, joint: int) -> int:

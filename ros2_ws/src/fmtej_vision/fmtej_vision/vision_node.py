@@ -14,15 +14,24 @@ publishes, stamped with the image's stamp:
 - ``vision/link_poses`` (geometry_msgs/PoseArray, frame ``frame_id``): link 1 at the base and
   link 2 at the elbow, each turned by its absolute angle about z;
 - ``vision/debug_image`` (sensor_msgs/Image bgr8) with the detections drawn, when
-  ``publish_debug_image`` is true (also for refused frames, with the reason);
+  ``publish_debug_image`` is true (also for frames refused for what they show, with the
+  reason);
 - ``/tf_static`` (transient local), once the calibration has a camera matrix (a parameter, or
   camera_info with ``use_camera_info``) and a frame has come: ``frame_id`` -> the images'
   frame (``camera``), the camera's pose from the homography
   (:func:`fmtej_vision.calibration.camera_pose`), again whenever the calibration changes.
 
-Refused frames (bad encoding, size, step or data; a marker missing or doubled; inconsistent
-geometry) publish nothing on ``vision/joint_states``; ``/diagnostics`` reports the frame counts,
-the detection rate, rejections by reason with the last message, and the processing latency.
+A frame is judged by its stamp before anything else is done with it
+(:func:`fmtej_controller.sampling.stamp_problem`, the controller's rule). One stamped 0 or
+earlier (a camera that does not stamp its frames, or whose clock has not started; on a sim
+clock 0 is its first instant and passes) and one whose stamp is
+not newer than the newest accepted frame's (a repeat, or a clock that ran backwards) are refused
+(reason ``stamp``) without being decoded or measured: neither reaches the velocity filters or
+any output, and the next frame newer than the newest accepted one is measured as usual.
+Refused frames (a stamp as above; bad encoding, size, step or data; a marker missing
+or doubled; inconsistent geometry) publish nothing on ``vision/joint_states``; ``/diagnostics``
+reports the frame counts, the detection rate, rejections by reason with the last message, and
+the processing latency.
 All the science is in :class:`fmtej_vision.pipeline.VisionPipeline`.
 """
 
@@ -31,6 +40,7 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from fmtej_controller.node_runner import run_node
+from fmtej_controller.sampling import ns_to_time, stamp_problem, stamp_to_ns
 from fmtej_vision.angles import ArmGeometry, RateEstimator
 from fmtej_vision.calibration import (calibration_from_parameters, camera_pose,
                                       quaternion_from_matrix)
@@ -44,7 +54,6 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, qos_profile_sensor_data, QoSProfile,
                        ReliabilityPolicy)
-from rclpy.time import Time
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from tf2_msgs.msg import TFMessage
 
@@ -178,6 +187,8 @@ class VisionNode(Node):
             self.create_subscription(CameraInfo, 'camera/camera_info', self._on_camera_info,
                                      qos_profile_sensor_data)
         self._camera_info_problem = ''
+        self._newest_ns = None                  # stamp (ns) of the newest accepted frame
+        self._sim_clock = bool(self.get_parameter('use_sim_time').value)
         self._frames = 0
         self._accepted = 0
         self._rejected = {}
@@ -269,15 +280,30 @@ class VisionNode(Node):
         self.get_logger().info(f'camera frame {t.child_frame_id!r} at ({v.x:.3f}, {v.y:.3f}, '
                                f'{v.z:.3f}) m in {t.header.frame_id!r}')
 
-    def _reject(self, reason, message):
+    def _count_rejection(self, reason, message):
         self._rejected[reason] = self._rejected.get(reason, 0) + 1
         self._last_reason = message
+
+    def _reject(self, reason, message):
+        self._count_rejection(reason, message)
         self.get_logger().warn(f'frame refused: {message}', throttle_duration_sec=2.0)
 
     def _on_image(self, msg):
         start = time.perf_counter()
         self._frames += 1
         self._window[0] += 1
+        # The stamp is judged first: a refused frame is neither decoded nor measured, so it
+        # reaches neither the velocity filters nor any output.
+        stamp_ns = stamp_to_ns(msg.header.stamp)
+        problem = stamp_problem(stamp_ns, self._newest_ns, self._sim_clock)
+        if problem:
+            problem = f'frame {problem}: ' + (
+                'the camera does not stamp its frames or its clock has not started '
+                '(use_sim_time without /clock?)' if stamp_ns <= 0 else
+                "a repeated frame or the camera's clock ran backwards")
+            self._count_rejection('stamp', problem)
+            self.get_logger().warn(f'frame refused: {problem}', throttle_duration_sec=1.0)
+            return
         frame = None
         try:
             frame = image_to_array(msg.encoding, msg.height, msg.width, msg.step, msg.data)
@@ -293,11 +319,10 @@ class VisionNode(Node):
             self._reject('format', str(exc))
             return
         self._publish_camera_tf(msg)
-        now = self.get_clock().now().nanoseconds * 1e-9
-        t = Time.from_msg(msg.header.stamp).nanoseconds * 1e-9
-        # A camera that does not stamp its frames: differentiate over the arrival times.
-        t_rate = t if t > 0.0 else now
-        rates = [est.update(t_rate, angle) for est, angle in zip(self._rates, result.q)]
+        self._newest_ns = stamp_ns
+        now = ns_to_time(self.get_clock().now().nanoseconds)
+        t = ns_to_time(stamp_ns)
+        rates = [est.update(t, angle) for est, angle in zip(self._rates, result.q)]
         js = JointState(name=list(self._names), position=[float(v) for v in result.q],
                         velocity=[float(r) if r is not None else 0.0 for r in rates])
         js.header.stamp = msg.header.stamp
@@ -317,8 +342,7 @@ class VisionNode(Node):
         self._window[1] += 1
         self._publish_debug(msg, frame, result, '')
         self._processing.append(time.perf_counter() - start)
-        if t > 0.0:
-            self._age.append(now - t)
+        self._age.append(now - t)
 
     def _publish_debug(self, msg, frame, result, message):
         if frame is None or not self.get_parameter('publish_debug_image').value:
