@@ -217,7 +217,7 @@ def test_a_stalled_drive_is_settled_and_retried_and_its_late_answers_are_not_mis
         h.close()
 
 
-FAULTS = ['garbage', 'unknown', 'drop_twice', 'overtemperature', 'vanish']
+FAULTS = ['garbage_twice', 'unknown', 'drop_twice', 'overtemperature', 'vanish']
 
 
 @pytest.mark.parametrize('fault', FAULTS)
@@ -226,8 +226,8 @@ def test_each_fault_disables_the_motor_reports_and_reconfigures(harness, fault):
     assert h.node.trigger_configure().name == 'SUCCESS'
     assert h.node.trigger_activate().name == 'SUCCESS'
     h.spin_until(lambda: d.u_value == _u_for(TAU), 5.0, command=TAU)
-    if fault == 'drop_twice':
-        h.emulator.inject('drop', 2)
+    if fault in ('drop_twice', 'garbage_twice'):
+        h.emulator.inject(fault.split('_')[0], 2)
     elif fault == 'overtemperature':
         d.inject_overtemperature()
     elif fault == 'vanish':
@@ -239,7 +239,7 @@ def test_each_fault_disables_the_motor_reports_and_reconfigures(harness, fault):
     h.spin_until(lambda: h.state == 'unconfigured', 5.0, command=TAU)
     status = h.node.diagnostics()
     assert status.level == DiagnosticStatus.ERROR
-    expected = {'garbage': 'noise', 'unknown': 'Unknown command', 'drop_twice': 'no reply',
+    expected = {'garbage_twice': 'noise', 'unknown': 'Unknown command', 'drop_twice': 'no reply',
                 'overtemperature': 'overtemperature', 'vanish': 'serial port failed'}[fault]
     assert expected.lower() in status.message.lower(), status.message
     if fault == 'vanish':

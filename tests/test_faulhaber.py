@@ -255,9 +255,9 @@ def test_the_round_trip_is_never_shorter_than_the_wire_time(tmp_path, baud):
 
 # --- injected faults through the client ------------------------------------------------------
 
-def test_garbage_bytes_are_a_protocol_error(link):
+def test_garbage_bytes_twice_in_a_row_are_a_protocol_error(link):
     emulator, _, client = link
-    emulator.inject('garbage')
+    emulator.inject('garbage', 2)             # once is retried (tests/test_drive_probes.py)
     with pytest.raises(DriveProtocolError, match='noise'):
         client.query('POS')
     assert client.query('POS') == 0               # the next exchange is clean

@@ -4,9 +4,10 @@ Drive node: the Faulhaber motion controller as the shoulder's ROS 2 interface (i
 A lifecycle node (demos ``lifecycle_py`` idiom) and a thin adapter over
 :mod:`fmtej_controller.faulhaber`:
 
-- configure: opens the port (pyserial; a device path or a pyserial URL), sets ANSW2, checks the
-  drive answers (VER), disables it, sets the encoder resolution, the current limits and the
-  torque strategy's mode (VOLTMOD or CONTMOD);
+- configure: opens the port (pyserial; a device path or a pyserial URL), sets ANSW2, identifies
+  the drive by its VER answer (a device that answers ``OK`` or a number to everything fails
+  configure: not a Faulhaber motion controller), disables it, sets the encoder resolution, the
+  current limits and the torque strategy's mode (VOLTMOD or CONTMOD);
 - activate: enables the drive at zero output and starts the fixed-rate cycle on a thread of
   its own (the serial line's: the executor never waits on the line);
 - each cycle: reads POS, GN (and GRC) and publishes ``joint_states`` (shoulder: rad, rad/s,
@@ -14,16 +15,20 @@ A lifecycle node (demos ``lifecycle_py`` idiom) and a thin adapter over
   ``effort_controller/commands`` torque into the motor command (clamped to the torque and
   current limits). No command for ``command_timeout_s``: zero output, and the node says so.
   A reply that took longer than ``reply_timeout_s`` (a stall of the line, answered by the
-  retry) makes that cycle's command zero, with a warning and a count on ``/diagnostics``.
+  retry) or came garbled (it did not parse; answered by the retry) makes that cycle's command
+  zero, with a warning and a count on ``/diagnostics`` (``stalls``, ``garbled``, ``retries``).
   A cycle that falls behind (:class:`fmtej_controller.safety.PaceWatch`: under
   ``min_rate_fraction`` x ``rate_hz`` over ``pace_window_s``, 4 s, as a machine too busy for
   the serial thread makes it) commands zero until the rate has been back for ``pace_recover_s``:
   ``/diagnostics`` says so with the measured rate, WARN, then ERROR after 2 s;
 - deactivate: zero output, disable; cleanup: close the port; shutdown (and destroying the node)
   always leaves the motor disabled when the drive can still be reached;
-- faults: a reply timeout is retried once; a second one, an error answer, garbage or a port
-  failure takes the node through ErrorProcessing (drive disabled where possible, port closed)
-  to Unconfigured, with the reason on ``/diagnostics``. Configure again once the port is back.
+- faults: a reply timeout or a garbled reply is retried once; a second failure in a row, an
+  error answer or a port failure takes the node through ErrorProcessing (drive disabled where
+  possible, port closed) to Unconfigured, with the reason on ``/diagnostics``. Configure again
+  once the port is back;
+- a lifecycle request the current state has no transition for (``configure`` while active)
+  is refused (``success`` false, a warning naming it and the state); the node stays as it was.
 
 With ``send_on_command`` each command goes to the drive when it arrives (less delay; the cycle
 then only reads, and sends only when no command came since the last cycle).
@@ -106,6 +111,9 @@ class DriveNode(LifecycleNode):
 
     def __init__(self, **kwargs):
         super().__init__('fmtej_drive', **kwargs)
+        # ~/change_state is rclpy's, with a check in front of it (_on_change_state).
+        self._serve_change_state = self._service_change_state.callback
+        self._service_change_state.callback = self._on_change_state
         ro = {'read_only': True}
         self.declare_parameter('port', '/dev/ttyUSB0', ParameterDescriptor(
             description='serial device path or pyserial URL of the motion controller', **ro))
@@ -309,6 +317,34 @@ class DriveNode(LifecycleNode):
                 self.get_logger().error('the serial cycle did not stop in time')
 
     # --- lifecycle --------------------------------------------------------------------------
+
+    def _on_change_state(self, request, response):
+        """
+        Serve ~/change_state: refuse a transition the current state does not have.
+
+        rclpy's callback (:attr:`_serve_change_state`, which does the rest) raises ``RCLError:
+        Transition is not registered`` for a transition id the state does not have (configure
+        or cleanup while active), which would end the node without an answer to the caller.
+        Such a request (by id or by label) is answered ``success`` false with a warning
+        instead, and the node stays in its state.
+        """
+        machine = self._state_machine
+        available = {t[0]: t[1] for t in machine.available_transitions}
+        wanted = request.transition
+        if wanted.label:
+            valid = wanted.label in available.values()
+            name = wanted.label
+        else:
+            valid = wanted.id in available
+            name = next((t[1] for t in machine.transition_graph if t[0] == wanted.id),
+                        f'#{wanted.id}')
+        if not valid:
+            self.get_logger().warn(
+                f"refused transition '{name}': the drive is {machine.current_state[1]}, "
+                f"which has only {', '.join(sorted(set(available.values())))}")
+            response.success = False
+            return response
+        return self._serve_change_state(request, response)
 
     def on_configure(self, state):
         gp = self.get_parameter
@@ -617,22 +653,38 @@ class DriveNode(LifecycleNode):
                 and not self._pace.behind):
             self._send_checked(reading)
 
-    def _stall(self, what):
-        """Count and report a stall of the line (a reply that came only to the retry)."""
-        self._stalls += 1
+    def _retried(self, what, before):
+        """
+        Count and report the retries since ``before`` (the link's (retries, garbled) then).
+
+        Return True if there were any. A retry is a stall of the line (the reply took over
+        ``reply_timeout_s``) or a garbled reply (it did not parse); either way the reply came
+        only to the retry, with the motor on its last output meanwhile.
+        """
+        stats = self._cycle.client.stats
+        retries, garbled = stats.retries - before[0], stats.garbled - before[1]
+        if not retries:
+            return False
+        stalled = retries > garbled          # at least one of them after a timeout
+        if stalled:
+            self._stalls += 1
         self.get_logger().warn(
-            f'line stall: the reply to {what} took over reply_timeout_s and the request was '
-            f'repeated, with the motor on its last output meanwhile; zero output now '
-            f'({self._stalls} stalls, {self._cycle.client.stats.retries} retries since '
-            'configure)')
+            (f'line stall: the reply to {what} took over reply_timeout_s' if stalled else
+             f'garbled reply: the reply to {what} did not parse')
+            + ' and the request was repeated, with the motor on its last output meanwhile; '
+            f'zero output now ({self._stalls} stalls, {stats.garbled} garbled replies, '
+            f'{stats.retries} retries since configure)')
+        return True
+
+    def _link_counts(self):
+        stats = self._cycle.client.stats
+        return stats.retries, stats.garbled
 
     def _send_checked(self, reading, zero=False):
-        """Send the torque; when the send itself stalled, zero at once after it."""
-        stats = self._cycle.client.stats
-        retries = stats.retries
+        """Send the torque; when the send itself needed a retry, zero at once after it."""
+        before = self._link_counts()
         self._send(reading, zero=zero)
-        if stats.retries > retries and not zero:
-            self._stall('the command')
+        if not zero and self._retried('the command', before):
             self._send(reading, zero=True)
 
     def _wanted_torque(self):
@@ -678,8 +730,7 @@ class DriveNode(LifecycleNode):
 
     def _read_and_send(self):
         cycle = self._cycle
-        stats = cycle.client.stats
-        retries = stats.retries
+        before = self._link_counts()
         reading = cycle.read()
         every = self._every
         if self._count % every == 0:
@@ -700,10 +751,9 @@ class DriveNode(LifecycleNode):
             cycle.enable()           # reset: enabled at zero output
             self._disabled_by_estop = False
             self._sent = False
-        # A reading that came only to the retry: the line stalled; this cycle commands zero.
-        stalled = stats.retries > retries
-        if stalled:
-            self._stall('a reading')
+        # A reading that came only to the retry (a stall, a garbled reply): this cycle commands
+        # zero.
+        stalled = self._retried('a reading', before)
         behind = self._behind()
         # With send_on_command the command went out when it arrived; the cycle sends only
         # when none did since the last cycle (the timeout's zero, or a first command).
@@ -730,8 +780,10 @@ class DriveNode(LifecycleNode):
                                 value=f'{1e3 * sum(rtts) / len(rtts):.3f}'),
                        KeyValue(key='round_trip_max_ms', value=f'{1e3 * rtts[-1]:.3f}')]
         if self._cycle is not None:
-            values += [KeyValue(key='retries', value=str(self._cycle.client.stats.retries)),
-                       KeyValue(key='stalls', value=str(self._stalls))]
+            stats = self._cycle.client.stats
+            values += [KeyValue(key='retries', value=str(stats.retries)),
+                       KeyValue(key='stalls', value=str(self._stalls)),
+                       KeyValue(key='garbled', value=str(stats.garbled))]
         if self._reading is not None:
             values += [KeyValue(key='current_a', value=f'{self._reading.current_ma / 1e3:.3f}'),
                        KeyValue(key='joint_torque_nm', value=f'{self._reading.effort:.4f}')]

@@ -13,11 +13,16 @@ line, a pipelined batch of queries whose replies come back in order, :meth:`quer
 
 The client works over any pyserial-like object: ``write(bytes)``, ``read_until(b'\r\n')``
 (returning what arrived before the port's read timeout), ``reset_input_buffer()``. A reply that
-does not arrive within the timeout is asked for once more, once the line has been quiet for a
-read timeout (:meth:`FaulhaberClient.settle`: the late answers of a stalled drive would
-otherwise be read as the answers to the next requests); a second timeout raises
-:class:`DriveTimeout`. Port failures (pyserial's ``SerialException`` is an ``OSError``) raise
-:class:`DrivePortError`.
+does not arrive within the timeout, or that arrives garbled (it does not parse as the answer
+the request calls for: noise on the line, a wrong answer), is asked for once more, once the
+line has been quiet for a read timeout (:meth:`FaulhaberClient.settle`: the late answers of a
+stalled drive would otherwise be read as the answers to the next requests); a second failure
+in a row raises :class:`DriveTimeout` (no reply) or :class:`DriveProtocolError` (a garbled
+one). An error answer of the drive is an answer: it raises :class:`DriveErrorReply` at once.
+Port failures (pyserial's ``SerialException`` is an ``OSError``) raise :class:`DrivePortError`.
+
+The drive is identified by its ``VER`` answer (:data:`VERSION_ANSWER`): a device that answers
+``OK`` or a number to everything is not taken for a motion controller.
 
 Motor model (:class:`MotorModel`): joint torque <-> motor current <-> terminal voltage through
 the gear ratio N, gear efficiency eta, torque constant kM, back-EMF constant kE and terminal
@@ -56,6 +61,12 @@ OST_BITS = {4: 'current limiting', 5: 'deviation error', 6: 'overvoltage',
             7: 'overtemperature'}
 
 STRATEGIES = ('voltage', 'velocity_saturation')
+
+VERSION_ANSWER = re.compile(r'(?=.*\bversion)(?=.*\d)[ -~]+', re.IGNORECASE)
+"""The form of a motion controller's ``VER`` answer: printable ASCII holding the word
+"Version" and a digit (``Version: 3150.02B`` style). Assumed, not confirmed: M1 p. 68 says only
+"current software version" (docs/drive.md). It rejects what no motion controller answers to
+VER: ``OK``, a bare number, noise."""
 
 RPM_TO_RAD_S = 2.0 * math.pi / 60.0
 
@@ -122,6 +133,15 @@ def _is_integer(reply):
     return re.fullmatch(r'\s*-?\d+\s*', reply) is not None
 
 
+def _noisy(reply):
+    """Return True for a reply with bytes no drive sends (noise on the line)."""
+    return any(not ' ' <= c <= '~' for c in reply.strip())
+
+
+def _text(request):
+    return request.decode('ascii').strip()
+
+
 def format_command(name: str, argument: float | None = None, node: int | None = None) -> bytes:
     """
     Return the request bytes: ``[node]NAME[argument]`` + CR.
@@ -151,6 +171,7 @@ class LinkStats:
 
     exchanges: int = 0
     retries: int = 0
+    garbled: int = 0        # of the retries, those after a garbled reply (the rest: timeouts)
     stale: int = 0
     last_rtt: float = 0.0
     rtts: list = field(default_factory=list)
@@ -189,38 +210,64 @@ class FaulhaberClient:
             return None
         return raw[:-2].decode('ascii', errors='replace')
 
-    def exchange(self, request: bytes, stale: Callable[[str], bool] | None = None) -> str:
+    def exchange(self, request: bytes, stale: Callable[[str], bool] | None = None,
+                 parse: Callable[[bytes, str], Any] | None = None) -> Any:
         """
-        Send one request (bytes with CR) and return its reply text (without CR LF).
+        Send one request (bytes with CR) and return its reply, parsed.
 
         :param stale: a predicate on a reply that marks it as the late answer of an earlier
-            request (an ``OK`` where a number is due, a number where ``OK`` is due); one such
-            reply is skipped and the next one read (a resynchronisation after a timeout).
+            request (an ``OK`` where a number is due, a number where ``OK`` is due); such a
+            reply followed by another one is skipped (a resynchronisation after a timeout). One
+            followed by nothing is this request's own answer, and ``parse`` judges it.
+        :param parse: ``parse(request, reply)`` returns what the reply means; a
+            :class:`DriveProtocolError` from it (a garbled reply) is retried like a timeout.
+            None: the reply text (without CR LF).
+
+        An error answer of the drive raises :class:`DriveErrorReply` without a retry.
         """
         self.discard_stale()
+        failures = []
         for attempt in range(self.retries + 1):
             if attempt:
-                self.stats.retries += 1
-                self.settle()
+                self._before_retry(failures[-1])
             t0 = time.monotonic()
             self._io(self.port.write, request)
             reply = self._read_reply()
             if reply is not None and stale is not None and stale(reply):
-                self.stats.stale += 1
-                reply = self._read_reply()
-            if reply is not None:
-                rtt = time.monotonic() - t0
-                self.stats.exchanges += 1
-                self.stats.last_rtt = rtt
-                self.stats.rtts.append(rtt)
+                later = self._read_reply()
+                if later is not None:
+                    self.stats.stale += 1
+                    reply = later
+            if reply is None:
+                failures.append(DriveTimeout(
+                    f'no reply to {_text(request)!r} after {attempt + 1} attempts; check the '
+                    'baud rate, the cable and that the drive is powered'))
+                continue
+            rtt = time.monotonic() - t0
+            self.stats.exchanges += 1
+            self.stats.last_rtt = rtt
+            self.stats.rtts.append(rtt)
+            self._check(request, reply)
+            if parse is None:
                 return reply
-        raise DriveTimeout(f'no reply to {request.decode("ascii").strip()!r} after '
-                           f'{self.retries + 1} attempts; check the baud rate, the cable and '
-                           f'that the drive is powered')
+            try:
+                return parse(request, reply)
+            except DriveProtocolError as exc:
+                failures.append(exc)
+        # A garbled reply says more about the line than the timeout beside it.
+        garbled = [f for f in failures if isinstance(f, DriveProtocolError)]
+        raise (garbled or failures)[-1]
+
+    def _before_retry(self, failure):
+        """Count a retry (and whether a garbled reply caused it), then let the line settle."""
+        self.stats.retries += 1
+        if isinstance(failure, DriveProtocolError):
+            self.stats.garbled += 1
+        self.settle()
 
     def settle(self, rounds: int = 3) -> None:
         """
-        Wait, after a timeout, until no byte has come for one read timeout of the port.
+        Wait, after a timeout or a garbled reply, until no byte has come for a read timeout.
 
         It drops what comes (the late answers of the timed-out requests), at most ``rounds``
         timeouts long. Without it a drive that stalled past the timeout and then answered shifted
@@ -250,48 +297,77 @@ class FaulhaberClient:
     @staticmethod
     def _check(request, reply):
         if is_error_reply(reply):
-            raise DriveErrorReply(request.decode('ascii').strip(), reply)
+            raise DriveErrorReply(_text(request), reply)
         return reply
 
-    def command(self, name: str, argument: float | None = None) -> None:
-        """Send a command that is not a query: the drive (in ANSW2) must answer OK."""
-        request = format_command(name, argument, self.node)
-        reply = self._check(request, self.exchange(request, stale=_is_integer))
-        if reply.strip().upper() != 'OK':
+    @staticmethod
+    def _ok(request, reply):
+        if not _is_ok(reply):
             # Bytes no drive sends are noise; a clean wrong answer, another answer mode.
-            noisy = any(not ' ' <= c <= '~' for c in reply.strip())
-            raise DriveProtocolError(f'expected OK to {request.decode("ascii").strip()!r}, '
-                                     f'got {reply!r} ('
-                                     + ('noise on the line?' if noisy else
+            raise DriveProtocolError(f'expected OK to {_text(request)!r}, got an unexpected '
+                                     f'answer {reply!r} ('
+                                     + ('noise on the line?' if _noisy(reply) else
                                         'is the drive in ANSW2?') + ')')
-
-    def query_text(self, name: str) -> str:
-        """Send a query whose answer is text (VER, GTYP)."""
-        request = format_command(name, None, self.node)
-        return self._check(request, self.exchange(request)).strip()
 
     @staticmethod
     def _integer(request, reply):
         try:
             return int(reply.strip())
         except ValueError:
-            raise DriveProtocolError(f'expected an integer answer to '
-                                     f'{request.decode("ascii").strip()!r}, got {reply!r} '
-                                     f'(noise on the line?)') from None
+            raise DriveProtocolError(f'expected an integer answer to {_text(request)!r}, got '
+                                     f'{reply!r} (noise on the line?)') from None
+
+    def command(self, name: str, argument: float | None = None) -> None:
+        """Send a command that is not a query: the drive (in ANSW2) must answer OK."""
+        request = format_command(name, argument, self.node)
+        self.exchange(request, stale=_is_integer, parse=self._ok)
+
+    def query_text(self, name: str, form: re.Pattern | None = None) -> str:
+        """
+        Send a query whose answer is text (VER, GTYP).
+
+        :param form: the answer must match it in full (after stripping), else it counts as
+            garbled: retried once, then :class:`DriveProtocolError`.
+        """
+        def parse(request, reply):
+            text = reply.strip()
+            if form is not None and not form.fullmatch(text):
+                raise DriveProtocolError(f'{self._device()} answered {_text(request)} with '
+                                         f'{text!r}')
+            return text
+        return self.exchange(format_command(name, None, self.node), parse=parse)
+
+    def _device(self):
+        name = getattr(self.port, 'port', None)
+        return f'the device on {name}' if name else 'the device on the serial port'
+
+    def identify(self) -> str:
+        """
+        Ask VER and return the answer, if it is a motion controller's (:data:`VERSION_ANSWER`).
+
+        Anything else (``OK``, a number, noise: twice, with the retry) raises
+        :class:`DriveProtocolError` saying that the device on the port is no Faulhaber motion
+        controller.
+        """
+        try:
+            return self.query_text('VER', VERSION_ANSWER)
+        except DriveProtocolError as exc:
+            raise DriveProtocolError(f'{exc}: not a Faulhaber motion controller (its VER '
+                                     "answer names its firmware version, 'Version: ...'); "
+                                     'check the `port` parameter and the cable') from None
 
     def query(self, name: str) -> int:
         """Send an integer query: POS, GN, GRC, OST, TEM and the like."""
-        request = format_command(name, None, self.node)
-        return self._integer(request, self._check(request, self.exchange(request,
-                                                                         stale=_is_ok)))
+        return self.exchange(format_command(name, None, self.node), stale=_is_ok,
+                             parse=self._integer)
 
     def query_many(self, names: Sequence[str], pipeline: bool = False) -> list[int]:
         """
         Send several integer queries.
 
         With ``pipeline`` all requests go out before the first reply is read (one drive on the line
-        answers in order). A timeout in a pipelined batch falls back to one request at a time, each
-        with its own retry.
+        answers in order). A timeout or a garbled reply in a pipelined batch falls back to one
+        request at a time, each with its own retry.
         """
         if not pipeline or len(names) < 2:
             return [self.query(n) for n in names]
@@ -308,15 +384,18 @@ class FaulhaberClient:
                 self.stats.stale += 1
                 continue
             if reply is None:
-                self.stats.retries += 1
-                self.settle()
+                self._before_retry(None)
                 return [self.query(n) for n in names]
             replies.append(reply)
         rtt = time.monotonic() - t0
         self.stats.exchanges += len(requests)
         self.stats.last_rtt = rtt
         self.stats.rtts.append(rtt)
-        return [self._integer(r, self._check(r, a)) for r, a in zip(requests, replies)]
+        try:
+            return [self._integer(r, self._check(r, a)) for r, a in zip(requests, replies)]
+        except DriveProtocolError as exc:
+            self._before_retry(exc)
+            return [self.query(n) for n in names]
 
 
 @dataclass(frozen=True)
@@ -541,13 +620,13 @@ class DriveCycle:
 
     def configure(self) -> str:
         """
-        Answer mode, a check that the drive answers, disabled, encoder, limits, mode.
+        Answer mode, the drive's identity (VER), disabled, encoder, limits, mode.
 
         Returns the drive's version string.
         """
         c, m = self.client, self.model
         c.command('ANSW', 2)
-        version = c.query_text('VER')
+        version = c.identify()
         c.command('DI')
         c.command('ENCRES', m.encoder_counts)
         self._last_limit = None

@@ -12,7 +12,8 @@ Three layers, all free of rclpy:
   would have arrived, the answer goes out one byte time per byte (10 bits a byte, 8N1), after
   ``answer_latency`` s of the drive's own processing. Fault injection: garbage bytes before a
   reply, a dropped reply, an ``Unknown command`` answer, overtemperature, a vanished port (and
-  its return, at the same ``link_path`` symlink).
+  its return, at the same ``link_path`` symlink). Given a :class:`ForeignDevice` instead of
+  the drive, it is a device on the line that is no motion controller.
 - :class:`EmulatedRig`: couples the drive's joint torque to :class:`fmtej_sim.plant.Plant`'s
   shoulder and the plant's shoulder motion back to the encoder and speed readings.
 
@@ -153,7 +154,7 @@ class EmulatedDrive:
         'GCL': lambda s: int(round(s.current_limit() * 1000.0)),
         'OST': _ost,
         'TEM': lambda s: int(round(s.temperature)),
-        'VER': lambda s: 'fmtej emulator 1.0',
+        'VER': lambda s: 'Version: 1.0 (fmtej emulator)',
         'GTYP': lambda s: 'MCDC3006S (emulated)',
     }
 
@@ -302,11 +303,30 @@ class EmulatedDrive:
                 self.motor_rpm = joint_rate * self.motor.gear_ratio / RPM_TO_RAD_S
 
 
+class ForeignDevice:
+    """
+    A device that is no motion controller, for :class:`FaulhaberEmulator` in place of the drive.
+
+    It answers every request with the same ``answer`` (``OK``, or a number): a driver that only
+    checks that something answered would take it for a drive.
+    """
+
+    def __init__(self, answer: str = 'OK') -> None:
+        self.answer = answer
+        self.log = deque(maxlen=1000)    # the requests received (text), newest last
+
+    def handle(self, line: str) -> str | None:
+        """Return :attr:`answer`, whatever ``line`` asks."""
+        self.log.append(line)
+        return self.answer
+
+
 class FaulhaberEmulator:
     """
     :class:`EmulatedDrive` behind a pseudo-terminal the driver opens as a serial port.
 
-    :param drive: the :class:`EmulatedDrive`.
+    :param drive: the :class:`EmulatedDrive` (or a :class:`ForeignDevice`: anything with a
+        ``handle(line)`` that returns the answer text or None).
     :param baud: the line's baud rate (8N1: 10 bit times a byte) for the byte timing.
     :param answer_latency: the drive's processing time between a request's last byte and the
         answer's first (s; not in the manual, a guess of 0.2 ms).
