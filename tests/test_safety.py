@@ -2,12 +2,14 @@
 (fmtej_controller.safety), and the limits read from the URDF, their one source (issue #15,
 item 3; the pace watch: issue #24, item 4)."""
 
+import math
 from pathlib import Path
 
 import pytest
 
 from fmtej_controller.rig import rig_shoulder_limits, shoulder_limits_from_urdf, UrdfError
-from fmtej_controller.safety import EStop, JointLimits, LimitsError, limited_torque, PaceWatch
+from fmtej_controller.safety import (braking_bound, BRAKING_TAPER_RAD, EStop, JointLimits, LimitsError, limited_torque,
+                                     PaceWatch)
 
 URDF = (Path(__file__).resolve().parents[1] / 'ros2_ws' / 'src' / 'fmtej_controller' / 'urdf'
         / 'fmtej_arm.urdf')
@@ -46,13 +48,64 @@ def test_the_estop_latches_until_reset():
 
 def test_the_rig_limits_are_the_urdfs_shoulder_limit():
     text = URDF.read_text()
-    assert rig_shoulder_limits() == shoulder_limits_from_urdf(text)
-    tighter = text.replace('lower="-3.14159" upper="3.14159"', 'lower="-1.0" upper="2.0"', 1)
+    limits = rig_shoulder_limits()
+    assert limits == shoulder_limits_from_urdf(text)
+    assert (limits.lower, limits.upper, limits.velocity) == (-1.5708, 1.5708, 3.0)
+    # Half the effort (0.5 N m) over the straight arm's inertia about the shoulder.
+    assert limits.braking_decel == pytest.approx(0.5 * 0.5 / 0.0694450533, rel=1e-6)
+    tighter = text.replace('lower="-1.5708" upper="1.5708"', 'lower="-1.0" upper="2.0"', 1)
     assert tighter != text
     limits = shoulder_limits_from_urdf(tighter)
     assert (limits.lower, limits.upper) == (-1.0, 2.0)
+    stronger = shoulder_limits_from_urdf(text.replace('effort="0.5"', 'effort="1.0"', 1))
+    assert stronger.braking_decel == pytest.approx(2.0 * rig_shoulder_limits().braking_decel)
     with pytest.raises(UrdfError, match='shoulder limit'):
-        shoulder_limits_from_urdf(text.replace('velocity="44.1"', 'velocity="0"', 1))
+        shoulder_limits_from_urdf(text.replace('velocity="3.0"', 'velocity="0"', 1))
+
+
+@pytest.mark.parametrize('distance, speed, bound', [
+    (0.5, 0.0, math.inf),         # at rest inside: anything
+    (0.5, -1.0, math.inf),        # moving away: anything
+    (0.0, -1.0, 0.0),             # at the limit moving back in: nothing further out
+    (-0.1, 0.0, 0.0),             # beyond it at rest: nothing further out
+    (0.5, 1.0, math.inf),         # room to stop: 0.5 - 1 / 8 rad
+    (0.15, 1.0, 0.5 * 0.025 / BRAKING_TAPER_RAD),   # little room: less torque
+    (0.125, 1.0, -0.5),           # no room left: it brakes
+    (-0.1, 0.2, -0.5)])           # beyond it and still going out: brakes
+def test_the_braking_bound_shrinks_with_distance_and_speed_then_brakes(distance, speed, bound):
+    assert braking_bound(distance, speed, 4.0, 0.5) == pytest.approx(bound)
+
+
+def _approach(limits, q0, qd0, torque, cycle_s=0.01, seconds=3.0):
+    """The rig's arm pushed towards the upper limit with the full torque from (q0, qd0), the
+    drive's rule applied at each cycle on the reading then; the shoulder's largest angle."""
+    from fmtej_sim.plant import Plant
+    from fmtej_sim.presets import build_plant, preset_dict
+    plant = Plant(build_plant(preset_dict('rig')), [q0, 0.0], [qd0, 0.0])
+    highest, braked = q0, False
+    for _ in range(int(seconds / cycle_s)):
+        q, qd = plant.x[0], plant.x[2]
+        tau, why = limited_torque(torque, q, qd, limits, torque)
+        braked |= tau < 0.0
+        plant.step([tau], cycle_s)
+        highest = max(highest, plant.x[0])
+    return highest, braked
+
+
+@pytest.mark.parametrize('qd0', [0.0, 1.5, 3.0])
+def test_a_fast_approach_to_a_soft_limit_stops_within_it(qd0):
+    """Issue #25: the rig's arm driven at the limit with all the drive's torque, from standstill
+    and at up to the URDF's speed limit, on the drive's 100 Hz cycle: the braking zone stops it
+    at the upper limit. It stops there to within 5 mrad (measured 0.8-1.5 mrad: the passive
+    elbow, still swinging after the brake, drags the shoulder out between two cycles, and the
+    drive brakes again). Without the zone (only the zeroing beyond the limit) it coasts past."""
+    limits = rig_shoulder_limits()
+    highest, braked = _approach(limits, 0.0, qd0, 0.5)
+    print(f'from {qd0} rad/s: {1e3 * (highest - limits.upper):+.2f} mrad past the limit')
+    assert braked and highest <= limits.upper + 0.005, highest
+    no_zone = JointLimits(limits.lower, limits.upper, limits.velocity)
+    coasted, _ = _approach(no_zone, 0.0, qd0, 0.5)
+    assert coasted > limits.upper + 0.05, coasted
 
 
 def _paced(watch, t, until, period):

@@ -269,7 +269,7 @@ def test_the_mirrored_soft_limits_zero_a_law_torque_pushing_the_shoulder_out():
     sample(sup, clock, 100.0)
     limited = sup.tick(100.0)
     assert limited.out.tau[0] == 0.0 and not limited.zero
-    assert sup.status.startswith('soft limit: zero torque (position -0.680 rad at the upper')
+    assert sup.status.startswith('soft limit: zero torque: position -0.680 rad, at the upper')
     wide, clock, _ = make(limits=JointLimits(-3.0, 3.0, 10.0))
     sample(wide, clock, 100.0)
     assert wide.tick(100.0).out.tau[0] == tau and wide.status == 'running'

@@ -157,7 +157,8 @@ class ControllerNode(Node):
                                setpoint_rate=gp('setpoint_rate').value,
                                lockstep=self._lockstep,
                                limits=shoulder_limits(gp('position_limits_rad').value,
-                                                      gp('velocity_limit_radps').value),
+                                                      gp('velocity_limit_radps').value,
+                                                      gp('braking_decel_radps2').value),
                                pace=None if self._lockstep else law_step_pace(
                                    gp('stale_timeout_s').value, 1.0 / self._period),
                                zero_stamp_valid=self._sim_clock)

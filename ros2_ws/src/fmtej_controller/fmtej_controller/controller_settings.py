@@ -98,12 +98,18 @@ class NodeSettings:
     position_limits_rad: tuple = described(
         (_URDF_LIMITS.lower, _URDF_LIMITS.upper), "the shoulder's soft position limits "
         "[lower, upper], mirrored from the drive node (the same default, the URDF's): a law "
-        'torque pushing the shoulder further beyond one is sent as zero', unit='rad',
+        'torque pushing the shoulder further beyond one is sent as zero, and one towards it '
+        'within the braking zone is limited', unit='rad',
         read_only=True)
     velocity_limit_radps: float = described(
         _URDF_LIMITS.velocity, "the shoulder's soft speed limit, mirrored from the drive node "
         "(default the URDF's): a law torque speeding the shoulder up beyond it is sent as zero",
         unit='rad/s', low=1e-3, high=1e4, read_only=True)
+    braking_decel_radps2: float = described(
+        _URDF_LIMITS.braking_decel, 'the deceleration the braking zone before each position '
+        "limit plans with, mirrored from the drive node (default the URDF's): a shoulder "
+        'coming faster than it can stop at the limit is braked with the full torque limit',
+        unit='rad/s^2', low=1e-3, high=1e6, read_only=True)
     joint_names: tuple = described(
         JOINT_NAMES, "the names of the arm model's joints in the joint messages, in model "
         'order (the active shoulder, then the passive elbow)', read_only=True)

@@ -190,6 +190,11 @@ class DriveNode(LifecycleNode):
         self.declare_parameter('velocity_limit_radps', urdf.velocity, ParameterDescriptor(
             description='shoulder soft speed limit (rad/s): beyond it, a torque speeding the '
                         "joint up further is zeroed (default: the URDF's)", **ro))
+        self.declare_parameter('braking_decel_radps2', urdf.braking_decel, ParameterDescriptor(
+            description='the deceleration (rad/s^2) the braking zone before each position '
+                        'limit plans with: the shoulder coming faster than it can stop at it '
+                        'is braked with the full torque_limit_nm (default: from the URDF, '
+                        'fmtej_controller.rig.braking_decel)', **ro))
 
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self._joint_pub = self.create_lifecycle_publisher(JointState, 'joint_states',
@@ -353,7 +358,8 @@ class DriveNode(LifecycleNode):
             model = self._model()
             try:
                 self._limits = shoulder_limits(gp('position_limits_rad').value,
-                                               gp('velocity_limit_radps').value)
+                                               gp('velocity_limit_radps').value,
+                                               gp('braking_decel_radps2').value)
             except LimitsError as exc:
                 raise DriveConfigError(str(exc))
             if strategy not in STRATEGIES:
@@ -591,10 +597,9 @@ class DriveNode(LifecycleNode):
     def _send(self, reading, zero=False):
         wanted = 0.0 if zero else self._wanted_torque()
         tau, self._limited = limited_torque(wanted, reading.position, reading.velocity,
-                                            self._limits)
+                                            self._limits, self._cycle.model.torque_limit)
         if self._limited is not None:
-            self.get_logger().warn(f'soft limit: zero torque ({self._limited})',
-                                   throttle_duration_sec=1.0)
+            self.get_logger().warn(f'soft limit: {self._limited}', throttle_duration_sec=1.0)
         self._last_cmd = self._cycle.send(tau, reading.motor_rpm)
         self._sent = True
 

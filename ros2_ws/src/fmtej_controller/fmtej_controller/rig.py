@@ -18,6 +18,7 @@ import functools
 from pathlib import Path
 import xml.etree.ElementTree as ET
 
+from fmtej_controller.arm import dynamics_lists, PlanarArm
 from fmtej_controller.safety import JointLimits, LimitsError
 
 URDF_NAME = 'fmtej_arm.urdf'
@@ -155,19 +156,41 @@ def rig_arm_fields() -> dict[str, tuple[float, ...]]:
     return arm_fields_from_urdf(_rig_urdf())
 
 
+BRAKING_SHARE = 0.5
+"""The share of the shoulder's effort limit the braking zone plans with
+(:attr:`fmtej_controller.safety.JointLimits.braking_decel`): half the deceleration that torque
+gives the straight arm, its largest inertia about the shoulder; the other half is the margin for
+a drive cycle of coasting, the passive elbow's reaction and the model's error (docs/rig.md)."""
+
+
+def braking_decel(effort: float, fields: dict[str, tuple[float, ...]]) -> float:
+    """
+    Return the deceleration (rad/s^2) the braking zone plans with.
+
+    :data:`BRAKING_SHARE` of ``effort`` (N m) over the arm's largest inertia about the shoulder
+    (elbow straight: H11 of eq. (1) at q2 = 0); ``fields`` as :func:`arm_fields_from_urdf`.
+    """
+    arm = PlanarArm(**fields)
+    h11 = dynamics_lists(arm, [0.0] * arm.n, [0.0] * arm.n)[0][0]
+    return BRAKING_SHARE * effort / h11
+
+
 def shoulder_limits_from_urdf(text: str) -> JointLimits:
     """
-    Return the driven joint's soft limits (rad, rad/s) from its ``<limit lower upper velocity>``.
+    Return the driven joint's soft limits from the URDF.
 
-    They are what the drive node enforces (:func:`fmtej_controller.safety.limited_torque`).
+    Its ``<limit lower upper velocity>`` (rad, rad/s) and the braking zone's deceleration from
+    its ``effort`` and the arm (:func:`braking_decel`): what the drive node enforces and the
+    controller mirrors (:func:`fmtej_controller.safety.limited_torque`).
     """
     joints, _ = _chain_elements(text)
     joint = CHAIN[0][0]
     limit = joints[joint].find('limit')
-    lower, upper, velocity = (_floats(limit, a, f'joint {joint} limit', 1)[0]
-                              for a in ('lower', 'upper', 'velocity'))
+    lower, upper, velocity, effort = (_floats(limit, a, f'joint {joint} limit', 1)[0]
+                                      for a in ('lower', 'upper', 'velocity', 'effort'))
     try:
-        return JointLimits(lower, upper, velocity)
+        return JointLimits(lower, upper, velocity,
+                           braking_decel(effort, arm_fields_from_urdf(text)))
     except LimitsError as exc:
         raise UrdfError(f'joint {joint} limit: {exc}') from None
 

@@ -1,11 +1,14 @@
 """
 What keeps the shoulder's motor safe whatever the controller asks (pure, no ROS; issue #15).
 
-- :class:`JointLimits`, read from the rig's URDF (the ``<limit>`` of the shoulder joint, the one
-  source of those numbers), and :func:`limited_torque`: beyond a position limit a torque that
-  pushes the joint further out is zeroed (one that brings it back passes), and beyond the
-  velocity limit a torque that speeds it up further is zeroed. A soft limit, enforced at every
-  drive cycle on the drive's own reading: it stops the motor pushing, it does not brake.
+- :class:`JointLimits`, read from the rig's URDF (the ``<limit>`` of the shoulder joint and
+  the arm's inertia, the one source of those numbers), and :func:`limited_torque`: before each
+  position limit a braking zone (:func:`braking_bound`: the torque allowed towards the limit
+  shrinks with the distance and the speed, and the drive brakes with its full torque once the
+  joint comes faster than it can stop at ``braking_decel`` within the distance left), beyond a
+  position limit no torque pushes further out (one that brings it back passes), and beyond the
+  velocity limit a torque that speeds the joint up further is zeroed. Enforced at every drive
+  cycle on the drive's own reading, and mirrored by the controller.
 - :class:`EStop`: an emergency stop that latches. Engaged from any source, it stays engaged
   until it is reset explicitly; the drive node disables the drive at its next cycle.
 - :class:`PaceWatch`: a loop that falls behind its rate (the drive's cycle, the controller's
@@ -29,16 +32,23 @@ class JointLimits:
     :param lower: lowest position (rad).
     :param upper: highest position (rad), > lower.
     :param velocity: largest speed either way (rad/s), > 0.
+    :param braking_decel: the deceleration (rad/s^2, > 0) the braking zone plans with: the
+        joint coming at speed v brakes from v^2 / (2 braking_decel) before a limit; inf: no
+        braking zone.
     """
 
     lower: float
     upper: float
     velocity: float
+    braking_decel: float = math.inf
 
     def __post_init__(self) -> None:
         values = (self.lower, self.upper, self.velocity)
         if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in values):
             raise LimitsError(f'joint limits must be finite numbers, got {values!r}')
+        if not (isinstance(self.braking_decel, (int, float)) and self.braking_decel > 0.0):
+            raise LimitsError(f'the braking deceleration must be > 0 (inf: no braking zone), '
+                              f'got {self.braking_decel!r}')
         if not self.lower < self.upper:
             raise LimitsError(f'the lower position limit ({self.lower}) must be below the '
                               f'upper one ({self.upper})')
@@ -46,40 +56,74 @@ class JointLimits:
             raise LimitsError(f'the velocity limit must be > 0, got {self.velocity}')
 
 
-def shoulder_limits(positions: Sequence[float], velocity: float) -> JointLimits:
+def shoulder_limits(positions: Sequence[float], velocity: float,
+                    braking_decel: float = math.inf) -> JointLimits:
     """
     Return the :class:`JointLimits` of the node parameters.
 
-    They are ``position_limits_rad`` ([lower, upper]) and ``velocity_limit_radps`` (the drive
-    node's and the controller node's); a :class:`LimitsError` names them.
+    They are ``position_limits_rad`` ([lower, upper]), ``velocity_limit_radps`` and
+    ``braking_decel_radps2`` (the drive node's and the controller node's); a
+    :class:`LimitsError` names them.
     """
     try:
         if len(positions) != 2:
             raise LimitsError(f'two values [lower, upper] are needed, got {list(positions)}')
-        return JointLimits(float(positions[0]), float(positions[1]), float(velocity))
+        return JointLimits(float(positions[0]), float(positions[1]), float(velocity),
+                           float(braking_decel))
     except (LimitsError, TypeError, ValueError) as exc:
-        raise LimitsError(f'position_limits_rad / velocity_limit_radps: {exc}') from exc
+        raise LimitsError(f'position_limits_rad / velocity_limit_radps / '
+                          f'braking_decel_radps2: {exc}') from exc
 
 
-def at_limit(position: float, velocity: float, limits: JointLimits) -> bool:
-    """Return whether the joint is at a position limit or at the velocity limit."""
-    return (position >= limits.upper or position <= limits.lower
-            or abs(velocity) >= limits.velocity)
+BRAKING_TAPER_RAD = 0.05
+"""The stopping room (rad) below which the torque towards a limit tapers off
+(:func:`braking_bound`)."""
 
 
-def limited_torque(tau: float, position: float, velocity: float,
-                   limits: JointLimits) -> tuple[float, str | None]:
+def braking_bound(distance: float, speed: float, decel: float, torque: float) -> float:
     """
-    Return the torque (N m) the motor may make and why it was zeroed.
+    Return the largest torque (N m) allowed towards a position limit; negative: a brake.
 
-    At the measured ``position`` (rad) and ``velocity`` (rad/s); the reason is None when it passes.
-    The torque is ``tau`` unless it pushes beyond a position limit or speeds the joint up beyond
-    the velocity limit.
+    ``distance`` (rad) is how far the joint is inside the limit (<= 0: at it or beyond),
+    ``speed`` (rad/s) how fast it comes towards it, ``decel`` (rad/s^2) the deceleration the
+    zone plans with and ``torque`` (N m) the drive's. The stopping room is what the distance
+    leaves once the joint has stopped from its speed at ``decel``: distance - speed^2 /
+    (2 decel). With :data:`BRAKING_TAPER_RAD` of room or more any torque passes; below that
+    the torque towards the limit is at most ``torque`` x room / taper, and with no room left
+    it is ``-torque``, the drive braking with all it has. Moving away or at rest, or with no
+    braking zone (``decel`` inf), any torque inside the limit; none pushing beyond it.
     """
-    if position >= limits.upper and tau > 0.0:
-        return 0.0, f'position {position:.3f} rad at the upper limit {limits.upper:g} rad'
-    if position <= limits.lower and tau < 0.0:
-        return 0.0, f'position {position:.3f} rad at the lower limit {limits.lower:g} rad'
+    if distance > 0.0 and (speed <= 0.0 or math.isinf(decel)):
+        return math.inf
+    if speed <= 0.0:
+        return 0.0
+    room = distance - speed * speed / (2.0 * decel)
+    if room >= BRAKING_TAPER_RAD:
+        return math.inf
+    if room <= 0.0:
+        return -torque
+    return torque * room / BRAKING_TAPER_RAD
+
+
+def limited_torque(tau: float, position: float, velocity: float, limits: JointLimits,
+                   torque: float = 0.0) -> tuple[float, str | None]:
+    """
+    Return the torque (N m) the motor may make and why it differs from ``tau``.
+
+    At the measured ``position`` (rad) and ``velocity`` (rad/s); the reason is None when ``tau``
+    passes. Towards each position limit the torque is at most :func:`braking_bound`'s (with
+    ``torque``, the drive's largest, as the brake; 0 only zeroes), and a torque that speeds
+    the joint up beyond the velocity limit is zeroed.
+    """
+    for sign, name, edge in ((1.0, 'upper', limits.upper), (-1.0, 'lower', limits.lower)):
+        distance = sign * (edge - position)
+        bound = braking_bound(distance, sign * velocity, limits.braking_decel, torque)
+        if sign * tau > bound:
+            where = 'at the' if distance <= 0.0 else f'{distance:.3f} rad inside the'
+            what = ('braking' if bound < 0.0 else 'zero torque' if bound == 0.0
+                    else 'torque reduced')
+            return sign * bound, (f'{what}: position {position:.3f} rad, {where} {name} limit '
+                                  f'{edge:g} rad, speed {velocity:+.2f} rad/s')
     if abs(velocity) >= limits.velocity and tau * velocity > 0.0:
         return 0.0, (f'speed {abs(velocity):.2f} rad/s at the velocity limit '
                      f'{limits.velocity:g} rad/s')

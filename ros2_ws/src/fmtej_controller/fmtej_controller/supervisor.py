@@ -31,7 +31,7 @@ from typing import Any, Callable, NamedTuple
 
 from fmtej_controller.arm import task_position
 from fmtej_controller.laws import MeasurementError
-from fmtej_controller.safety import at_limit, JointLimits, limited_torque, PaceWatch
+from fmtej_controller.safety import JointLimits, limited_torque, PaceWatch
 from fmtej_controller.sampling import ns_to_time, SampleRefused, stamp_problem
 from fmtej_controller.trajectories import (Constant, ExponentialStep, TaskTrajectory, Vector)
 import numpy as np
@@ -335,12 +335,11 @@ class Supervisor:
             # samples are late by the stale timeout (samples whose stamp does not advance are
             # refused at the door and so go stale).
             return NOTHING
-        # At a soft limit the law's accumulators are kept, to be put back if the limit zeroes
-        # this step's torque (the neural network has none that this covers).
+        # The law's accumulators are kept, to be put back if a soft limit changes this step's
+        # torque (the neural network has none that this covers).
         law = self.sampled.controller
         kept = (law.accumulators() if self.limits is not None
-                and hasattr(law, 'accumulators')
-                and at_limit(measured[0][0], measured[1][0], self.limits) else None)
+                and hasattr(law, 'accumulators') else None)
         try:
             out = self.sampled.step(now, self.reference.at, max_dt=self.stale_timeout)
         except SampleRefused as exc:
@@ -351,10 +350,11 @@ class Supervisor:
             return self.hold(str(exc))
         self.status = out.status or 'running'
         if self.limits is not None:
-            tau, why = limited_torque(out.tau[0], measured[0][0], measured[1][0], self.limits)
+            tau, why = limited_torque(out.tau[0], measured[0][0], measured[1][0], self.limits,
+                                      law.config.torque_limit)
             if why is not None:
                 out.tau[0] = tau
-                self.status = f'soft limit: zero torque ({why})'
+                self.status = f'soft limit: {why}'
                 if kept is not None:
                     law.restore_accumulators(kept)    # no wind-up against the limit
                 self.sampled.commanded(out.tau, now)  # the observer: what really goes out

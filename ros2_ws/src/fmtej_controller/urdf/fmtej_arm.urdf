@@ -25,8 +25,12 @@
     <child link="link1"/>
     <origin xyz="0 0 0.02" rpy="0 0 0"/>
     <axis xyz="0 0 1"/>
-    <!-- torque at the joint: the controller's torque_limit_nm; speed: 5900 rpm / 14 -->
-    <limit lower="-3.14159" upper="3.14159" effort="0.5" velocity="44.1"/>
+    <!-- torque at the joint: the controller's torque_limit_nm. Travel +-pi/2 about the
+         arm's x axis: beyond it the first link's share of dy/dq1 changes sign and the
+         transpose laws drive the arm towards the far branch (docs/rig.md). Speed: the
+         fastest from which the braking zone stops the arm within half the travel. A lab
+         sets its mechanical stops here. -->
+    <limit lower="-1.5708" upper="1.5708" effort="0.5" velocity="3.0"/>
     <dynamics damping="0.01" friction="0.05"/>
   </joint>
 
