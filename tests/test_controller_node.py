@@ -218,7 +218,8 @@ def spin_for(g, seconds):
 
 def step_on(g, q, qd, seconds, timeout=2.0):
     """Publish a sample stamped ``seconds`` and spin until the node has taken it up (stepped
-    on it or refused it, at the door or in the step), then 30 ms more for its command to arrive; the last command."""
+    on it or refused it, at the door or in the step), then 30 ms more for its command to
+    arrive; the last command."""
     sampled, sup = g['node']._sampled, g['node']._sup
     refused = sup.refused_inputs
     publish_stamped(g, q, qd, seconds)
@@ -243,8 +244,8 @@ def _reenable(node):
 
 
 @pytest.mark.parametrize('bad', [1000.0, 5.0])
-def test_a_stamp_in_the_future_is_refused_and_locks_out_older_samples_until_reenabled(graph,
-                                                                                     bad):
+def test_a_stamp_in_the_future_is_refused_and_locks_out_older_samples_until_reenabled(
+        graph, bad):
     """Issue #13: a shoulder sample stamped in the future is refused (zero torque, a WARN
     status naming the reason) and nothing is integrated over it. Issue #25: stamps must
     increase, so the samples stamped before it are refused at the door (zero torque) until
@@ -308,8 +309,8 @@ def test_stamps_that_go_back_are_refused_at_the_door_whatever_came_before(graph)
 
 
 @pytest.mark.parametrize('position, rate', [(math.inf, 0.0), (math.nan, 0.0), (0.1, math.inf)])
-def test_a_non_finite_elbow_is_refused_and_the_next_good_sample_commands(graph, position,
-                                                                        rate):
+def test_a_non_finite_elbow_is_refused_and_the_next_good_sample_commands(
+        graph, position, rate):
     """Issue #25: an infinite or NaN value is refused at the door (zero torque, WARN); the
     law and its state never see it, and the next good sample commands at once."""
     from builtin_interfaces.msg import Time as TimeMsg

@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 
 from fmtej_controller.rig import rig_shoulder_limits, shoulder_limits_from_urdf, UrdfError
-from fmtej_controller.safety import (braking_bound, BRAKING_TAPER_RAD, EStop, JointLimits, LimitsError, limited_torque,
-                                     PaceWatch)
+from fmtej_controller.safety import (braking_bound, BRAKING_TAPER_RAD, EStop, JointLimits,
+                                     LimitsError, limited_torque, PaceWatch)
 
 URDF = (Path(__file__).resolve().parents[1] / 'ros2_ws' / 'src' / 'fmtej_controller' / 'urdf'
         / 'fmtej_arm.urdf')
