@@ -57,24 +57,31 @@ class Probe:
         self.node = rclpy.create_node('fmtej_hil_probe', context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
-        self.series = {'ref': [], 'ee': [], 'cmd': [], 'effort': []}
+        self.series = {'ref': [], 'ee': [], 'cmd': [], 'effort': [], 'shoulder': [],
+                       'steps': []}
         self.status = {}        # DiagnosticStatus.name: [statuses], oldest first
         qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
         self.node.create_subscription(JointState, 'fmtej/state', self._on_state, qos)
         self.node.create_subscription(
             Float64MultiArray, 'effort_controller/commands',
             lambda m: self.series['cmd'].append((time.monotonic(), m.data[0])), qos)
-        self.node.create_subscription(
-            JointState, 'joint_states',
-            lambda m: self.series['effort'].append((time.monotonic(), m.effort[0])),
-            qos_profile_sensor_data)
+        self.node.create_subscription(JointState, 'joint_states', self._on_shoulder,
+                                      qos_profile_sensor_data)
         self.node.create_subscription(
             DiagnosticArray, '/diagnostics', lambda m: [
                 self.status.setdefault(s.name, []).append(s) for s in m.status], qos)
 
+    def _on_shoulder(self, msg):
+        """joint_states: the drive's (or the plant's) measured torque and shoulder angle."""
+        now = time.monotonic()
+        self.series['effort'].append((now, msg.effort[0]))
+        self.series['shoulder'].append((now, msg.position[0]))
+
     def _on_state(self, msg):
-        """fmtej/state: the reference and the end-effector of a control step, at its time."""
+        """fmtej/state: the reference and the end-effector of a control step, at its time;
+        the whole row too, with its arrival time (monotonic s)."""
         values = dict(zip(msg.name, msg.position))
+        self.series['steps'].append((time.monotonic(), values))
         if math.isfinite(values.get('y_des', math.nan)):
             self.series['ref'].append((values['step_time'], values['y_des']))
             self.series['ee'].append((values['step_time'], values['y']))
@@ -434,6 +441,63 @@ def test_what_happens_when_a_process_dies(tmp_path):
         probe.close()
         for proc in procs.values():
             stop_process(proc)
+
+
+def test_the_estop_holds_the_controller_and_its_reset_starts_it_afresh(tmp_path):
+    """Issue #25: in the HIL graph the e-stop (the drive's ~/estop) reaches the controller over
+    drive/output: it holds (zero commands, no law step, so nothing winds up against the
+    disabled motor) while the e-stop lasts, and after ~/reset_estop its first step is a fresh
+    start's (its integral one step's worth); the arm stays within the soft limits throughout.
+    (Before, the controller integrated at -0.5 N m through the stop and the reset sent the arm
+    1.0 rad past the limit.)"""
+    from std_srvs.srv import Trigger
+    from fmtej_controller.rig import rig_shoulder_limits
+    procs = {}
+    probe = Probe()
+    try:
+        _start_hil(str(tmp_path / 'mcdc'), probe, procs)
+        probe.spin_until(lambda: len(probe.series['ref']) > 1.0 * DRIVE_RATE, 60.0, procs,
+                         '1 s of the loop')
+        estop = probe.node.create_client(Trigger, '/fmtej_drive/estop')
+        answer = probe.call(estop, Trigger.Request(), procs)
+        assert answer is not None and answer.success, answer
+        engaged = time.monotonic()
+        probe.spin_until(lambda: time.monotonic() > engaged + 2.0, 10.0, procs, '2 s of e-stop')
+        reset = probe.node.create_client(Trigger, '/fmtej_drive/reset_estop')
+        answer = probe.call(reset, Trigger.Request(), procs)
+        assert answer is not None and answer.success and 'reset' in answer.message, answer
+        released = time.monotonic()
+        probe.spin_until(lambda: time.monotonic() > released + 8.0, 30.0, procs,
+                         '8 s after the reset')
+    finally:
+        probe.close()
+        logs = ''.join(f'--- {n}\n{stop_process(p)}' for n, p in procs.items())
+    assert 'the drive output is stopped (estop' in logs, logs[-3000:]
+    assert 'the drive output is back: starting afresh' in logs, logs[-3000:]
+    # Held: from 0.2 s after the e-stop (its way over drive/output) to the reset, only zeros
+    # and no law step.
+    held = [c for t, c in probe.series['cmd'] if engaged + 0.2 < t < released]
+    assert held and set(held) == {0.0}, sorted(set(held))[:5]
+    stepped = [v for t, v in probe.series['steps']
+               if engaged + 0.2 < t < released and math.isfinite(v['y'])]
+    assert not stepped, len(stepped)
+    # The first law step after the reset starts from rest: its integral is one step's worth
+    # (kI~ e dt over at most two drive cycles), not the stop's wound-up value.
+    first = next(v for t, v in probe.series['steps']
+                 if t > released and math.isfinite(v['y']))
+    bound = abs(first['kI_eff'] * first['e']) * 2.0 / DRIVE_RATE
+    print(f'estop: first step after the reset: integral {first["integral"]:.4g} '
+          f'(one step at most {bound:.4g}), torque {first["tau_cmd"]:.3f} N m')
+    assert abs(first['integral']) <= bound + 1e-9, (first, bound)
+    limits = rig_shoulder_limits()
+    angles = [q for _, q in probe.series['shoulder']]
+    print(f'estop: shoulder from {min(angles):.3f} to {max(angles):.3f} rad '
+          f'(limits {limits.lower:g}, {limits.upper:g})')
+    assert limits.lower - 0.005 <= min(angles) and max(angles) <= limits.upper + 0.005
+    # And the loop is back on its task: settled within 2 mm in the last 2 s of the 8 s.
+    final, _ = _steady_state_error(probe.series)
+    print(f'estop: last 2 s {final * 1e3:.3f} mm')
+    assert final < 2e-3, final
 
 
 def test_a_stall_of_the_line_does_not_let_the_arm_run_away(tmp_path):

@@ -348,3 +348,43 @@ def test_the_stamp_rule_takes_zero_only_on_a_sim_clock():
     assert 'unset stamp' in stamp_problem(0, None)
     assert 'unset stamp' in stamp_problem(-5, None, zero_valid=True)
     assert 'not newer' in stamp_problem(7, 7) and stamp_problem(8, 7) == ''
+
+
+@pytest.mark.parametrize('law', ['fmtej', 'fmtej_rig'])
+@pytest.mark.parametrize('stop', ['estop', 'inactive', 'fault', 'behind'])
+def test_a_stop_of_the_drive_holds_and_the_first_command_after_it_is_a_fresh_starts(stop, law):
+    """Issue #25: while the drive says its output is stopped every tick holds (zero torque, no
+    law step: the integral and the memory do not grow against an arm the motor does not move);
+    once it is back, the first command is exactly the one a freshly started controller gives
+    on the same sample."""
+    sup, clock, _ = make(law=law)
+    for k in range(50):
+        clock.t = 100.0 + k * 1e-3
+        sample(sup, clock, clock.t, q=(Q[0] + 1e-4 * k, Q[1]))
+        assert sup.tick(clock.t).out is not None
+    accumulators = sup.sampled.controller.accumulators()
+    assert sup.drive_output(stop, 'why').zero and stop in sup.status
+    for k in range(50, 80):
+        clock.t = 100.0 + k * 1e-3
+        sample(sup, clock, clock.t, q=(Q[0] - 0.01 * (k - 50), Q[1]))
+        result = sup.tick(clock.t)
+        assert result.out is None and 'the drive output is stopped' in sup.status
+    assert sup.sampled.controller.accumulators() == accumulators
+    assert sup.drive_output('', 'back') == (None, False, False)
+    q = (Q[0] - 0.3, Q[1] + 0.1)
+    clock.t = 100.08
+    sample(sup, clock, clock.t, q=q)
+    resumed = sup.tick(clock.t).out
+    fresh, fclock, _ = make(law=law)
+    fclock.t = clock.t
+    sample(fresh, fclock, clock.t, q=q)
+    first = fresh.tick(clock.t).out
+    assert resumed.tau == first.tau and resumed.internals == first.internals
+
+
+@pytest.mark.parametrize('stop', ['soft_limit', 'stall'])
+def test_a_soft_limit_or_a_stall_of_the_drive_is_not_a_stop(stop):
+    sup, clock, _ = make()
+    assert sup.drive_output(stop, 'why') == (None, False, False)
+    sample(sup, clock, 100.0)
+    assert sup.tick(100.0).out is not None and sup.output_stop is None

@@ -39,7 +39,7 @@ from fmtej_controller.node_runner import (declare_parameters, diagnostics_messag
 from fmtej_controller.parameters import ARM_PARAMETERS, parameter_specs
 from fmtej_controller.registry import build_controller, controller_config
 from fmtej_controller.rig import rig_arm_fields
-from fmtej_controller.safety import shoulder_limits
+from fmtej_controller.safety import OUTPUT_TOPIC, shoulder_limits
 from fmtej_controller.sampling import (input_report, InputGuard, ns_to_time,
                                        SampledController, stamp_to_ns)
 from fmtej_controller.supervisor import (law_step_pace, LockstepTicks, ReferenceSource,
@@ -50,7 +50,7 @@ from geometry_msgs.msg import PointStamped
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, Int64MultiArray
 from std_srvs.srv import SetBool, Trigger
@@ -145,6 +145,11 @@ class ControllerNode(Node):
             self.create_subscription(Int64MultiArray, 'sim/lockstep', self._on_tick, reliable)
         if trajectory == 'setpoint':
             self.create_subscription(PointStamped, 'fmtej/setpoint', self._on_setpoint, reliable)
+        # The drive's word on whether its output is this node's command (latched).
+        self.create_subscription(
+            DiagnosticStatus, OUTPUT_TOPIC, self._on_drive_output,
+            QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL))
         self.create_service(SetBool, '~/enable', self._on_enable)
         self.create_service(Trigger, '~/reset_integrator', self._on_reset)
         self._sim_clock = bool(gp('use_sim_time').value)
@@ -298,6 +303,21 @@ class ControllerNode(Node):
             return
         if line is not None:
             self.get_logger().info(line)
+
+    def _on_drive_output(self, msg):
+        """drive/output: hold while the drive's output is stopped, start afresh after it."""
+        stop = next((kv.value for kv in msg.values if kv.key == 'stop'), None)
+        if stop is None:
+            self.get_logger().warn(f'ignoring a {OUTPUT_TOPIC} message without a stop value',
+                                   throttle_duration_sec=1.0)
+            return
+        was = self._sup.output_stop
+        self._send(self._sup.drive_output(stop, msg.message))
+        now = self._sup.output_stop
+        if now is not None and was is None:
+            self.get_logger().warn(f'the drive output is stopped ({now}): holding')
+        elif now is None and was is not None:
+            self.get_logger().info('the drive output is back: starting afresh')
 
     def _on_enable(self, request, response):
         self._sup.enable(request.data)

@@ -74,11 +74,11 @@ from fmtej_controller.faulhaber import (decode_status, DriveConfigError, DriveCy
 from fmtej_controller.node_runner import declare_parameters, effort_command, run_node
 from fmtej_controller.parameters import parameter_specs
 from fmtej_controller.rig import rig_shoulder_limits
-from fmtej_controller.safety import (EStop, limited_torque, LimitsError, PaceWatch,
-                                     shoulder_limits)
+from fmtej_controller.safety import (EStop, limited_torque, LimitsError, OUTPUT_TOPIC,
+                                     PaceWatch, shoulder_limits)
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
-from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray
 from std_srvs.srv import Trigger
@@ -200,6 +200,13 @@ class DriveNode(LifecycleNode):
         self._joint_pub = self.create_lifecycle_publisher(JointState, 'joint_states',
                                                           qos_profile_sensor_data)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', reliable)
+        # Whether the output is the controller's command: latched, on every change.
+        self._output_pub = self.create_publisher(
+            DiagnosticStatus, OUTPUT_TOPIC,
+            QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        self._output_lock = threading.Lock()
+        self._output_state = None
         self.create_subscription(Float64MultiArray, 'effort_controller/commands',
                                  self._on_command, reliable)
         self.create_subscription(Bool, 'estop', self._on_estop_topic, reliable)
@@ -232,6 +239,7 @@ class DriveNode(LifecycleNode):
         self._fault = ''
         self._status = 'unconfigured'
         self._version = ''
+        self._output('inactive', 'the drive is not configured')
         self._count = 0
         self._window_cycles = 0
         self._window_start = time.monotonic()
@@ -438,10 +446,13 @@ class DriveNode(LifecycleNode):
                                                     self._on_vision, qos_profile_sensor_data)
         self._io.start()
         self._status = 'active'
+        self._output('', 'the drive is active: commands reach the motor')
         self.get_logger().info('drive enabled, cycle running')
         return super().on_activate(state)
 
     def on_deactivate(self, state):
+        self._output('fault' if self._fault else 'inactive',
+                     self._fault or 'the drive is being deactivated')
         self._stop_cycle()
         super().on_deactivate(state)
         if self._fault:
@@ -452,6 +463,7 @@ class DriveNode(LifecycleNode):
             self._fault = f'disable failed: {exc}'
             return TransitionCallbackReturn.ERROR
         self._status = 'inactive, drive disabled'
+        self._output('inactive', self._status)
         return TransitionCallbackReturn.SUCCESS
 
     def on_cleanup(self, state):
@@ -460,6 +472,7 @@ class DriveNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_shutdown(self, state):
+        self._output('inactive', 'the drive node is shutting down')
         self._stop_cycle()
         note = self._best_effort_disable()
         self._close_port()
@@ -468,6 +481,7 @@ class DriveNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_error(self, state):
+        self._output('fault', self._fault or 'a transition failed')
         self._stop_cycle()
         note = self._best_effort_disable()
         self._close_port()
@@ -497,6 +511,7 @@ class DriveNode(LifecycleNode):
 
     def _engage_estop(self, source):
         if self._estop.engage(f'e-stop engaged by {source}'):
+            self._output('estop', self._estop.reason)
             self.get_logger().error(f'e-stop engaged by {source}: the drive is disabled at the '
                                     'next cycle; reset with ~/reset_estop')
 
@@ -647,6 +662,7 @@ class DriveNode(LifecycleNode):
             return
         self._fault = self._io_fault
         self._status = 'fault: ' + self._fault
+        self._output('fault', self._fault)
         self.get_logger().error(f'drive fault: {self._fault}')
         self._stop_cycle()
         self.trigger_deactivate()           # on_deactivate -> ERROR -> on_error
@@ -655,8 +671,8 @@ class DriveNode(LifecycleNode):
         """send_on_command: the command that just arrived, on the newest reading."""
         reading = self._reading
         if (reading is not None and not self._estop.engaged and not self._disabled_by_estop
-                and not self._pace.behind):
-            self._send_checked(reading)
+                and not self._pace.behind and self._send_checked(reading)):
+            self._output('stall', 'a stall of the serial line: zero output')
 
     def _retried(self, what, before):
         """
@@ -686,11 +702,34 @@ class DriveNode(LifecycleNode):
         return stats.retries, stats.garbled
 
     def _send_checked(self, reading, zero=False):
-        """Send the torque; when the send itself needed a retry, zero at once after it."""
+        """
+        Send the torque; when the send itself needed a retry, zero at once after it.
+
+        Return True in that case.
+        """
         before = self._link_counts()
         self._send(reading, zero=zero)
         if not zero and self._retried('the command', before):
             self._send(reading, zero=True)
+            return True
+        return False
+
+    def _output(self, stop, reason):
+        """
+        Publish on drive/output whether the output is the controller's command, on a change.
+
+        ``stop``: '' while it is, else one of :data:`fmtej_controller.safety.OUTPUT_STOPS` or
+        ``'soft_limit'``; ``reason`` says why. From either thread (the cycle's, the executor's).
+        """
+        with self._output_lock:
+            if self._output_state is not None and self._output_state[0] == stop:
+                return
+            self._output_state = (stop, reason)
+            level = (DiagnosticStatus.OK if not stop else DiagnosticStatus.WARN
+                     if stop == 'soft_limit' else DiagnosticStatus.ERROR)
+            self._output_pub.publish(DiagnosticStatus(
+                level=level, name='fmtej_drive_output', message=reason,
+                hardware_id='fmtej_drive', values=[KeyValue(key='stop', value=stop)]))
 
     def _wanted_torque(self):
         timeout = self.get_parameter('command_timeout_s').value
@@ -763,8 +802,16 @@ class DriveNode(LifecycleNode):
         # With send_on_command the command went out when it arrived; the cycle sends only
         # when none did since the last cycle (the timeout's zero, or a first command).
         if stalled or behind or not (self._send_on_command and self._sent):
-            self._send_checked(reading, zero=stalled or behind)
+            stalled |= self._send_checked(reading, zero=stalled or behind)
         self._sent = False
+        if stalled:
+            self._output('stall', 'a stall of the serial line: zero output this cycle')
+        elif behind:
+            self._output('behind', f'the cycle falls behind: {self._pace.reason}')
+        elif self._limited is not None:
+            self._output('soft_limit', self._limited)
+        else:
+            self._output('', 'the drive is active: commands reach the motor')
         return reading
 
     # --- diagnostics ------------------------------------------------------------------------

@@ -11,6 +11,8 @@ What keeps the shoulder's motor safe whatever the controller asks (pure, no ROS;
   cycle on the drive's own reading, and mirrored by the controller.
 - :class:`EStop`: an emergency stop that latches. Engaged from any source, it stays engaged
   until it is reset explicitly; the drive node disables the drive at its next cycle.
+- :data:`OUTPUT_TOPIC`: every stop of the drive's output (:data:`OUTPUT_STOPS`) reaches the
+  controller, which holds while it lasts and starts afresh after it.
 - :class:`PaceWatch`: a loop that falls behind its rate (the drive's cycle, the controller's
   law steps) is a fault: zero torque until the pace is back.
 """
@@ -128,6 +130,23 @@ def limited_torque(tau: float, position: float, velocity: float, limits: JointLi
         return 0.0, (f'speed {abs(velocity):.2f} rad/s at the velocity limit '
                      f'{limits.velocity:g} rad/s')
     return tau, None
+
+
+OUTPUT_TOPIC = 'drive/output'
+"""Where the drive node says whether its output is the controller's command (latched
+diagnostic_msgs/DiagnosticStatus, value ``stop``), and the controller listens."""
+
+OUTPUT_STOPS = ('inactive', 'estop', 'fault', 'behind')
+"""Why the drive's output is not the controller's command (``stop`` on :data:`OUTPUT_TOPIC`):
+the drive not active, the e-stop, a fault, its cycle falling behind (zero output while the
+samples, slower, keep coming). ``''`` while it is; ``'soft_limit'`` while a soft limit changes
+it (the controller mirrors those limits) and ``'stall'`` for the cycle a stall of the line
+zeroed (the controller had no samples to step on meanwhile): neither stops the controller."""
+
+
+def output_stopped(stop: str) -> bool:
+    """Return whether ``stop`` (the drive's :data:`OUTPUT_TOPIC` value) means no command acts."""
+    return stop in OUTPUT_STOPS
 
 
 class EStop:

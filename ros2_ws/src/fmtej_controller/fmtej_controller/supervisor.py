@@ -16,6 +16,8 @@ and the rules around the law's step (:class:`fmtej_controller.sampling.SampledCo
   sample steps on from the last good state;
 - **refusal**: zero torque at once, and the next fresh sample a first step, when the active
   joints' stamp jumps by more than the stale timeout since the last step's;
+- **the drive's stops** (:meth:`Supervisor.drive_output`): while the drive says its output is
+  stopped every tick holds, and the first step after it is a fresh start's;
 - **watchdog**: zero torque when no sample came for a wall-clock timeout, which the steps
   cannot notice themselves when the node's clock stops with the data (sim time).
 
@@ -31,7 +33,7 @@ from typing import Any, Callable, NamedTuple
 
 from fmtej_controller.arm import task_position
 from fmtej_controller.laws import MeasurementError
-from fmtej_controller.safety import JointLimits, limited_torque, PaceWatch
+from fmtej_controller.safety import JointLimits, limited_torque, output_stopped, PaceWatch
 from fmtej_controller.sampling import ns_to_time, SampleRefused, stamp_problem
 from fmtej_controller.trajectories import (Constant, ExponentialStep, TaskTrajectory, Vector)
 import numpy as np
@@ -202,6 +204,7 @@ class Supervisor:
         self.samples: dict[str, tuple[float, float, float, float, int]] = {}
         self._newest = [-1] * len(self.joint_names)  # newest accepted stamp per joint (ns)
         self.zero_stamp_valid = zero_stamp_valid
+        self.output_stop: str | None = None      # why the drive's output is stopped, if it is
         self.refused_inputs = 0
         self.last_tau: list[float] | None = None     # the last command computed
         self._held_at: float | None = None  # steady time of the last zero sent while holding
@@ -291,13 +294,41 @@ class Supervisor:
     def enable(self, enabled: bool) -> None:
         """Enable (the next sample starts a fresh law step and reference) or disable."""
         self.enabled = bool(enabled)
+        self._fresh_start(law=self.enabled)
+
+    def _fresh_start(self, law: bool = True) -> None:
+        """
+        Make the next sample start as a freshly started controller does.
+
+        The stamps, the pace watch and (``law``) the law's state, the observer's and the
+        reference are forgotten.
+        """
         self._newest = [-1] * len(self.joint_names)
         if self.pace is not None:
             self.pace.reset(None)
             self._paced, self.pace_level = None, 'ok'
-        if self.enabled:
+        if law:
             self.sampled.reset()
             self.reference.restart()
+
+    def drive_output(self, stop: str, reason: str) -> TickResult:
+        """
+        Take the drive's word on its output (``stop`` on drive/output, and why).
+
+        While the output is stopped (:func:`fmtej_controller.safety.output_stopped`: the
+        e-stop, a fault, the drive not active, its cycle behind) every
+        tick holds: zero torque, no law step, so nothing integrates against an arm the motor
+        does not move; the zero goes out at once. Once the output is back the next sample
+        starts afresh (the law, the observer and the reference from rest): the first command
+        after a stop is the one a fresh start gives.
+        """
+        if output_stopped(stop):
+            self.output_stop = f'{stop}: {reason}' if reason else stop
+            return self.hold(f'the drive output is stopped ({self.output_stop})')
+        if self.output_stop is not None:
+            self.output_stop = None
+            self._fresh_start()
+        return NOTHING
 
     # --- the tick --------------------------------------------------------------------------
 
@@ -323,6 +354,8 @@ class Supervisor:
         self.last_tick = self.steady()
         if not self.enabled:
             return self.hold('disabled')
+        if self.output_stop is not None:
+            return self.hold(f'the drive output is stopped ({self.output_stop})')
         measured, reason = self.measurement(now)
         if measured is None:
             return self.hold(reason)
