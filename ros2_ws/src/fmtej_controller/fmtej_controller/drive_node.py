@@ -71,7 +71,8 @@ from fmtej_controller import homing
 from fmtej_controller.faulhaber import (decode_status, DriveConfigError, DriveCycle,
                                         DrivePortError, FaulhaberClient, FaulhaberError,
                                         MotorModel, STRATEGIES)
-from fmtej_controller.node_runner import declare_parameters, effort_command, run_node
+from fmtej_controller.node_runner import (declare_parameters, effort_command, enter_realtime,
+                                          run_node)
 from fmtej_controller.parameters import parameter_specs
 from fmtej_controller.rig import rig_shoulder_limits
 from fmtej_controller.safety import (EStop, limited_torque, LimitsError, OUTPUT_TOPIC,
@@ -626,6 +627,7 @@ class DriveNode(LifecycleNode):
         ``send_on_command`` each new command at once. A drive failure ends it; :meth:`_supervise`
         acts on it.
         """
+        enter_realtime(self.get_logger(), 'the serial thread')
         due = time.monotonic()
         while not self._io_stop.is_set():
             wait = due - time.monotonic()

@@ -226,7 +226,7 @@ class FaulhaberClient:
         An error answer of the drive raises :class:`DriveErrorReply` without a retry.
         """
         self.discard_stale()
-        failures = []
+        failures: list[DriveTimeout | DriveProtocolError] = []
         for attempt in range(self.retries + 1):
             if attempt:
                 self._before_retry(failures[-1])

@@ -13,6 +13,7 @@ sim time (rclcpp issue #2457), so ``events`` with ``use_sim_time`` is refused.
 """
 
 import math
+import os
 import sys
 
 from rcl_interfaces.msg import ParameterDescriptor
@@ -125,6 +126,37 @@ def refuse_use_sim_time_changes(node):
     node.add_on_set_parameters_callback(refuse)
 
 
+REALTIME_ENV = 'FMTEJ_REALTIME_PRIORITY'
+"""The environment variable that asks a node's own threads for SCHED_FIFO at that priority
+(:func:`enter_realtime`); :func:`fmtej_sim.graph.realtime_prefix` sets it."""
+
+
+def enter_realtime(logger=None, what='the executor thread'):
+    """
+    Put the calling thread under SCHED_FIFO at the priority in :data:`REALTIME_ENV`, if any.
+
+    Only the node's own working threads (the executor's, the drive's serial thread), and only
+    once the middleware's threads exist: those stay at normal priority. A whole process under
+    SCHED_FIFO (``chrt -f``) put Fast DDS's threads there too, and on one core its
+    asynchronous writer thread then spun at 100 % and starved the node itself for good (a
+    live-lock; eProsima/Fast-DDS#5272). Returns the priority taken, or None.
+    """
+    value = os.environ.get(REALTIME_ENV, '').strip()
+    if not value:
+        return None
+    try:
+        priority = int(value)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (ValueError, OSError) as exc:
+        if logger is not None:
+            logger.warn(f'{REALTIME_ENV}={value!r}: {what} stays at normal priority ({exc})')
+        return None
+    if logger is not None:
+        logger.info(f"{what} under SCHED_FIFO {priority} (the middleware's threads at normal "
+                    'priority)')
+    return priority
+
+
 def run_node(node_class, args=None):
     """
     Create ``node_class()``, spin it until Ctrl-C or shutdown, then destroy and shut down.
@@ -151,6 +183,7 @@ def run_node(node_class, args=None):
             print(f'{node_class.__name__}: {exc}', file=sys.stderr)
             raise SystemExit(2)
         executor.add_node(node)
+        enter_realtime(node.get_logger())
         # EventsExecutor.spin() ran the controller's 1 ms timer twice in 2 s here (rclpy
         # Jazzy, measured); its spin_once() in a loop runs it at the rate. Same loop for all.
         while rclpy.ok(context=node.context):

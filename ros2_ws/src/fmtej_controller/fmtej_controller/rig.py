@@ -170,7 +170,8 @@ def braking_decel(effort: float, fields: dict[str, tuple[float, ...]]) -> float:
     :data:`BRAKING_SHARE` of ``effort`` (N m) over the arm's largest inertia about the shoulder
     (elbow straight: H11 of eq. (1) at q2 = 0); ``fields`` as :func:`arm_fields_from_urdf`.
     """
-    arm = PlanarArm(**fields)
+    arm = PlanarArm(lengths=fields['lengths'], com=fields['com'], masses=fields['masses'],
+                    inertias=fields['inertias'])
     h11 = dynamics_lists(arm, [0.0] * arm.n, [0.0] * arm.n)[0][0]
     return BRAKING_SHARE * effort / h11
 

@@ -104,7 +104,7 @@ class EmulatedDrive:
         self.motor_angle = 0.0           # rad, since power-up / homing
         self.motor_rpm = 0.0
         self._home_angle = 0.0
-        self.log = deque(maxlen=1000)    # the requests received (text), newest last
+        self.log: deque[str] = deque(maxlen=1000)    # the requests received, newest last
         # From each position answer to the output command (U or V) after it: the delay the
         # closed loop has on this drive.
         self.actuation = ActuationDelays()
@@ -313,7 +313,7 @@ class ForeignDevice:
 
     def __init__(self, answer: str = 'OK') -> None:
         self.answer = answer
-        self.log = deque(maxlen=1000)    # the requests received (text), newest last
+        self.log: deque[str] = deque(maxlen=1000)    # the requests received, newest last
 
     def handle(self, line: str) -> str | None:
         """Return :attr:`answer`, whatever ``line`` asks."""

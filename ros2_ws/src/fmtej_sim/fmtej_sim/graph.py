@@ -142,21 +142,26 @@ def write_params_file(params: Mapping[str, Mapping[str, Any]], path: str | Path)
 
 def realtime_prefix(priority: int) -> tuple[tuple[str, ...] | None, str | None]:
     """
-    Return (prefix, why) for running a node under SCHED_FIFO ``priority`` (``chrt -f``).
+    Return (prefix, why) for running a node's own threads under SCHED_FIFO ``priority``.
 
-    That is the command prefix that runs it, as a rig runs its control loop, and None; or None and
-    the reason it is not allowed here (it needs root or CAP_SYS_NICE, and 1 <= priority <= 99).
+    That is the command prefix that runs it so, as a rig runs its control loop, and None; or
+    None and the reason it is not allowed here (it needs root or CAP_SYS_NICE, and 1 <=
+    priority <= 99). The prefix sets :data:`fmtej_controller.node_runner.REALTIME_ENV`: the
+    node puts its executor thread (and the drive its serial thread) under SCHED_FIFO once the
+    middleware's threads exist, which stay at normal priority (``chrt -f`` on the whole
+    process live-locked Fast DDS on one core: :func:`fmtej_controller.node_runner.enter_realtime`).
     """
+    from fmtej_controller.node_runner import REALTIME_ENV
     if not 1 <= int(priority) <= 99:
         return None, f'a SCHED_FIFO priority is in 1..99, got {priority}'
-    prefix = ('chrt', '-f', str(int(priority)))
     try:
-        probe = subprocess.run([*prefix, 'true'], capture_output=True, text=True)
+        probe = subprocess.run(['chrt', '-f', str(int(priority)), 'true'], capture_output=True,
+                               text=True)
     except OSError as exc:
         return None, f'chrt cannot run: {exc}'
     if probe.returncode != 0:
-        return None, f'chrt -f {int(priority)} is not allowed here: {probe.stderr.strip()}'
-    return prefix, None
+        return None, f'SCHED_FIFO {int(priority)} is not allowed here: {probe.stderr.strip()}'
+    return ('env', f'{REALTIME_ENV}={int(priority)}'), None
 
 
 def start_node(package: str, name: str, args: Sequence[str],
@@ -168,7 +173,7 @@ def start_node(package: str, name: str, args: Sequence[str],
 
     With the default ``stdout`` its output is kept (text) for :func:`stop_process` to return;
     ``env`` replaces the environment (default: this process's); ``prefix``: a command the
-    node runs under (``('chrt', '-f', '10')``: real-time scheduling).
+    node runs under (:func:`realtime_prefix`'s: real-time scheduling).
     """
     return subprocess.Popen([*prefix, executable(package, name), '--ros-args', *args],
                             stdout=stdout, stderr=subprocess.STDOUT, text=True,
