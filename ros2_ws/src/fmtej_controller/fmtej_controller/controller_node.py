@@ -8,16 +8,19 @@ parameters in, stamped joint samples in, one law step per fresh shoulder sample,
 command and the step's state out. It steps on its timer
 (``trigger: timer``), in the shoulder sample's callback (``trigger: sample``), or on the
 simulated plant's ticks (``lockstep``). It commands zero torque, and says why on
-``/diagnostics``, whenever it is disabled, a measurement is missing, stale or not finite, or a
-sample is refused (its stamp not newer than the last, jumped beyond the stale timeout, or
-frozen): at once, then every :data:`fmtej_controller.supervisor.HOLD_REPEAT_S` (20 ms) while
-that lasts. Measurements beyond ``max_input_rate_hz`` per topic (a flood) are dropped on
+``/diagnostics``, whenever it is disabled, the drive says its output is stopped, a measurement
+is missing or stale, a joint message is refused at the door (not finite, wrong lengths, none of
+its joints, an unset stamp or one not newer than the newest accepted:
+:meth:`fmtej_controller.supervisor.Supervisor.judge`), or a sample's stamp jumped beyond the
+stale timeout: at once, then every :data:`fmtej_controller.supervisor.HOLD_REPEAT_S` (20 ms)
+while that lasts. After a stop of the drive's output it starts afresh. Measurements beyond ``max_input_rate_hz`` per topic (a flood) are dropped on
 arrival, counted and reported on ``/diagnostics``
 (:class:`fmtej_controller.sampling.InputGuard`), so the control step and the watchdog keep
 running.
 
 Topics (relative names): subscribes ``joint_states`` (the shoulder, from the drive or the
-plant), ``vision/joint_states`` (the elbow) and in lockstep ``sim/lockstep``; publishes
+plant), ``vision/joint_states`` (the elbow), ``drive/output`` (the drive's stops, latched)
+and in lockstep ``sim/lockstep``; publishes
 ``effort_controller/commands`` (std_msgs/Float64MultiArray, [shoulder torque N m]),
 ``fmtej/state`` (sensor_msgs/JointState, one per step:
 :data:`fmtej_controller.controller_settings.STATE_NAMES`, stamped with the shoulder sample the
