@@ -76,6 +76,12 @@ def test_the_braking_bound_shrinks_with_distance_and_speed_then_brakes(distance,
     assert braking_bound(distance, speed, 4.0, 0.5) == pytest.approx(bound)
 
 
+@pytest.mark.parametrize('q, qd', [(math.nan, 0.0), (0.0, math.inf), (math.inf, math.nan)])
+def test_a_reading_that_is_not_finite_gives_zero_torque(q, qd):
+    out, why = limited_torque(0.3, q, qd, rig_shoulder_limits(), 0.5)
+    assert out == 0.0 and 'not finite' in why
+
+
 def _approach(limits, q0, qd0, torque, cycle_s=0.01, seconds=3.0):
     """The rig's arm pushed towards the upper limit with the full torque from (q0, qd0), the
     drive's rule applied at each cycle on the reading then; the shoulder's largest angle."""

@@ -115,8 +115,10 @@ def limited_torque(tau: float, position: float, velocity: float, limits: JointLi
     At the measured ``position`` (rad) and ``velocity`` (rad/s); the reason is None when ``tau``
     passes. Towards each position limit the torque is at most :func:`braking_bound`'s (with
     ``torque``, the drive's largest, as the brake; 0 only zeroes), and a torque that speeds
-    the joint up beyond the velocity limit is zeroed.
+    the joint up beyond the velocity limit is zeroed. A reading that is not finite gives zero.
     """
+    if not (math.isfinite(position) and math.isfinite(velocity)):
+        return 0.0, f'zero torque: the reading ({position}, {velocity}) is not finite'
     for sign, name, edge in ((1.0, 'upper', limits.upper), (-1.0, 'lower', limits.lower)):
         distance = sign * (edge - position)
         bound = braking_bound(distance, sign * velocity, limits.braking_decel, torque)
