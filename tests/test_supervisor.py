@@ -351,7 +351,7 @@ def test_the_stamp_rule_takes_zero_only_on_a_sim_clock():
 
 
 @pytest.mark.parametrize('law', ['fmtej', 'fmtej_rig'])
-@pytest.mark.parametrize('stop', ['estop', 'inactive', 'fault', 'behind'])
+@pytest.mark.parametrize('stop', ['estop', 'inactive', 'fault', 'behind', 'a new word'])
 def test_a_stop_of_the_drive_holds_and_the_first_command_after_it_is_a_fresh_starts(stop, law):
     """Issue #25: while the drive says its output is stopped every tick holds (zero torque, no
     law step: the integral and the memory do not grow against an arm the motor does not move);

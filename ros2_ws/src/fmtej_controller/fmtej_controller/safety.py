@@ -146,9 +146,17 @@ it (the controller mirrors those limits) and ``'stall'`` for the cycle a stall o
 zeroed (the controller had no samples to step on meanwhile): neither stops the controller."""
 
 
+OUTPUT_PASSES = ('', 'soft_limit', 'stall')
+"""The ``stop`` values on :data:`OUTPUT_TOPIC` that do not stop the controller."""
+
+
 def output_stopped(stop: str) -> bool:
-    """Return whether ``stop`` (the drive's :data:`OUTPUT_TOPIC` value) means no command acts."""
-    return stop in OUTPUT_STOPS
+    """
+    Return whether ``stop`` (the drive's :data:`OUTPUT_TOPIC` value) means no command acts.
+
+    Any value but those of :data:`OUTPUT_PASSES` does, one this code does not know too.
+    """
+    return stop not in OUTPUT_PASSES
 
 
 class EStop:
