@@ -19,8 +19,8 @@ shoulder sample's callback. ``--controllers`` picks the laws (default: the node'
 ``fmtej_rig``, whose observer integrates the arm model at every step, and the paper's
 ``fmtej``) and ``echo`` (:mod:`fmtej_sim.echo_node`: no law, each shoulder sample answered at
 once with a zero torque, once per executor: the floor that the transport, the executor and one
-publication leave under any law). ``--realtime-priority N`` runs both nodes under SCHED_FIFO
-(``chrt -f N``), as a rig's control loop runs. Real time, not sim time: jitter is a
+publication leave under any law). ``--realtime-priority N`` runs both nodes' own threads
+under SCHED_FIFO (:func:`fmtej_sim.graph.realtime_prefix`), as a rig's control loop runs. Real time, not sim time: jitter is a
 wall-clock property (and the events executor runs no sim-time timers). A benchmark, not a
 test: it prints figures and asserts nothing. Run it under scripts/isolate.sh (it starts ROS
 processes).
@@ -147,16 +147,16 @@ def main(argv: list[str] | None = None) -> int:
                         help='measuring time per run after the loop has started (s); the '
                         'controller keeps its last 2000 periods')
     parser.add_argument('--realtime-priority', type=int, default=None, metavar='N',
-                        help='run the plant and the controller under SCHED_FIFO priority N '
-                        '(chrt -f N, 1-99; needs root or CAP_SYS_NICE), as a rig runs its '
-                        'control loop')
+                        help="run the plant's and the controller's own threads under "
+                        'SCHED_FIFO priority N (1-99; needs root or CAP_SYS_NICE), as a rig '
+                        'runs its control loop')
     args = parser.parse_args(argv)
     prefix: tuple[str, ...] = ()
     if args.realtime_priority is not None:
-        chrt, why = realtime_prefix(args.realtime_priority)
-        if chrt is None:
+        realtime, why = realtime_prefix(args.realtime_priority)
+        if realtime is None:
             parser.error(f'--realtime-priority: {why}')
-        prefix = chrt
+        prefix = realtime
     print('controller node beside a real-time 1 kHz plant node (rig arm, ideal loop), '
           "figures from the controller's /diagnostics (last 2000 steps)"
           + ('' if args.realtime_priority is None else
