@@ -20,8 +20,9 @@ shoulder sample's callback. ``--controllers`` picks the laws (default: the node'
 ``fmtej``) and ``echo`` (:mod:`fmtej_sim.echo_node`: no law, each shoulder sample answered at
 once with a zero torque, once per executor: the floor that the transport, the executor and one
 publication leave under any law). ``--realtime-priority N`` runs both nodes' own threads
-under SCHED_FIFO (:func:`fmtej_sim.graph.realtime_prefix`), as a rig's control loop runs. Real time, not sim time: jitter is a
-wall-clock property (and the events executor runs no sim-time timers). A benchmark, not a
+under SCHED_FIFO (:func:`fmtej_sim.graph.realtime_prefix`), as a rig's control loop runs.
+Real time, not sim time: jitter is a wall-clock property (and the events executor runs no
+sim-time timers). A benchmark, not a
 test: it prints figures and asserts nothing. Run it under scripts/isolate.sh (it starts ROS
 processes).
 """
