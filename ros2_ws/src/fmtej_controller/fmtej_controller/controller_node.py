@@ -13,8 +13,9 @@ is missing or stale, a joint message is refused at the door (not finite, wrong l
 its joints, an unset stamp or one not newer than the newest accepted:
 :meth:`fmtej_controller.supervisor.Supervisor.judge`), or a sample's stamp jumped beyond the
 stale timeout: at once, then every :data:`fmtej_controller.supervisor.HOLD_REPEAT_S` (20 ms)
-while that lasts. After a stop of the drive's output it starts afresh. Measurements beyond ``max_input_rate_hz`` per topic (a flood) are dropped on
-arrival, counted and reported on ``/diagnostics``
+while that lasts. After a stop of the drive's output it starts afresh. Measurements beyond
+``max_input_rate_hz`` per topic (a flood) are dropped on arrival, counted and reported on
+``/diagnostics``
 (:class:`fmtej_controller.sampling.InputGuard`), so the control step and the watchdog keep
 running.
 
