@@ -509,8 +509,10 @@ def test_a_stall_of_the_line_does_not_let_the_arm_run_away(tmp_path):
     limits (the braking zone). Whether the task recovers afterwards is printed, not asserted:
     it depends on how long the output was held, which is the stall plus the time the drive
     takes to notice, and so on the machine's speed (the loop recovered, settling within 2 mm,
-    in 3 of 4 runs on 2 cores and in none of 5 on one core, where the swing took the arm into
-    the braking zone and the transpose law's far branch: docs/rig.md)."""
+    in 5 of 6 runs on 2 cores and in 1 of 8 on one core, where the swing took the arm into the
+    braking zone and the transpose law's far branch: docs/rig.md). On one core the held output
+    took the shoulder past the limit in 2 of 3 runs: no host-side limit acts while the line is
+    stalled."""
     from std_srvs.srv import Trigger
     procs = {}
     probe = Probe()
