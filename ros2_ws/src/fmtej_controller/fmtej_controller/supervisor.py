@@ -423,13 +423,22 @@ class Supervisor:
         self.status = reason + ': commanding zero torque'
         self.last_tau = None
         self.sampled.restart()
+        return TickResult(None, True, False) if self._zero_due(self.lockstep) else NOTHING
+
+    def _zero_due(self, every_tick: bool) -> bool:
+        """
+        Return whether a hold's zero goes out now, and record it if it does.
+
+        At once, then every ``hold_repeat_s`` of steady time (``every_tick``: every time); the
+        observer is told the zero that goes out.
+        """
         steady = self.steady()
-        if (self.lockstep or self._held_at is None
+        if not (every_tick or self._held_at is None
                 or steady - self._held_at >= self.hold_repeat_s):
-            self._held_at = steady
-            self.sampled.commanded([0.0], self.clock())
-            return TickResult(None, True, False)
-        return NOTHING
+            return False
+        self._held_at = steady
+        self.sampled.commanded([0.0], self.clock())
+        return True
 
     def refuse_input(self, reason: str) -> TickResult:
         """
@@ -442,12 +451,7 @@ class Supervisor:
         """
         self.status = f'refused a measurement: {reason}: commanding zero torque'
         self.last_tau = None
-        steady = self.steady()
-        if self._held_at is not None and steady - self._held_at < self.hold_repeat_s:
-            return TickResult(None, False, True)
-        self._held_at = steady
-        self.sampled.commanded([0.0], self.clock())
-        return TickResult(None, True, True)
+        return TickResult(None, self._zero_due(False), True)
 
     def refuse(self, reason: str) -> TickResult:
         """Refuse a sample: zero torque now, and the reason at WARN."""
