@@ -189,6 +189,21 @@ def _activate_drive(probe, procs):
     return change, get
 
 
+def _hil_after_a_second(tmp_path, probe, procs):
+    """Start the HIL graph (:func:`_start_hil`) and let the loop run for its first second."""
+    _start_hil(str(tmp_path / 'mcdc'), probe, procs)
+    probe.spin_until(lambda: len(probe.series['ref']) > 1.0 * DRIVE_RATE, 60.0, procs,
+                     '1 s of the loop')
+
+
+def _trigger(probe, procs, service):
+    """Call the std_srvs/Trigger ``service``; its answer, which must be a success."""
+    from std_srvs.srv import Trigger
+    answer = probe.call(probe.node.create_client(Trigger, service), Trigger.Request(), procs)
+    assert answer is not None and answer.success, (service, answer)
+    return answer
+
+
 def _hil_run(link):
     procs = {}
     probe = Probe()
@@ -396,9 +411,7 @@ def test_what_happens_when_a_process_dies(tmp_path):
     procs = {}
     probe = Probe()
     try:
-        _start_hil(str(tmp_path / 'mcdc'), probe, procs)
-        probe.spin_until(lambda: len(probe.series['ref']) > 1.0 * DRIVE_RATE, 60.0, procs,
-                         '1 s of the loop')
+        _hil_after_a_second(tmp_path, probe, procs)
         # The loop is pushing: the drive measures a torque (case 2's first second).
         before = [abs(e) for _, e in probe.series['effort'][-20:]]
         assert max(before) > 0.02, before
@@ -449,24 +462,16 @@ def test_the_estop_holds_the_controller_and_its_reset_starts_it_afresh(tmp_path)
     """Issue #25: in the HIL graph the e-stop (the drive's ~/estop) reaches the controller over
     drive/output: it holds (zero commands, no law step, so nothing winds up against the
     disabled motor) while the e-stop lasts, and after ~/reset_estop its first step is a fresh
-    start's (its integral one step's worth); the arm stays within the soft limits throughout.
-    (Before, the controller integrated at -0.5 N m through the stop and the reset sent the arm
-    1.0 rad past the limit.)"""
-    from std_srvs.srv import Trigger
+    start's (its integral one step's worth); the arm stays within the soft limits throughout."""
     procs = {}
     probe = Probe()
     try:
-        _start_hil(str(tmp_path / 'mcdc'), probe, procs)
-        probe.spin_until(lambda: len(probe.series['ref']) > 1.0 * DRIVE_RATE, 60.0, procs,
-                         '1 s of the loop')
-        estop = probe.node.create_client(Trigger, '/fmtej_drive/estop')
-        answer = probe.call(estop, Trigger.Request(), procs)
-        assert answer is not None and answer.success, answer
+        _hil_after_a_second(tmp_path, probe, procs)
+        _trigger(probe, procs, '/fmtej_drive/estop')
         engaged = time.monotonic()
         probe.spin_until(lambda: time.monotonic() > engaged + 2.0, 10.0, procs, '2 s of e-stop')
-        reset = probe.node.create_client(Trigger, '/fmtej_drive/reset_estop')
-        answer = probe.call(reset, Trigger.Request(), procs)
-        assert answer is not None and answer.success and 'reset' in answer.message, answer
+        answer = _trigger(probe, procs, '/fmtej_drive/reset_estop')
+        assert 'reset' in answer.message, answer
         released = time.monotonic()
         probe.spin_until(lambda: time.monotonic() > released + 8.0, 30.0, procs,
                          '8 s after the reset')
@@ -513,16 +518,13 @@ def test_a_stall_of_the_line_does_not_let_the_arm_run_away(tmp_path):
     braking zone and the transpose law's far branch: docs/rig.md). On one core the held output
     took the shoulder past the limit in 2 of 3 runs: no host-side limit acts while the line is
     stalled."""
-    from std_srvs.srv import Trigger
     procs = {}
     probe = Probe()
     try:
         _start_hil(str(tmp_path / 'mcdc'), probe, procs)
         probe.spin_until(lambda: len(probe.series['ref']) > 30, 30.0, procs,
                          'the first 0.3 s of the loop')
-        inject = probe.node.create_client(Trigger, 'rig_emulator/inject_stall')
-        answer = probe.call(inject, Trigger.Request(), procs)
-        assert answer is not None and answer.success, answer
+        _trigger(probe, procs, 'rig_emulator/inject_stall')
         stalled_at = time.monotonic()
         probe.spin_until(lambda: bool(probe.series['ref']) and probe.series['ref'][-1][0]
                          - probe.series['ref'][0][0] >= 16.0, 120.0, procs, '16 s of reference')
@@ -544,8 +546,7 @@ def test_a_stall_of_the_line_does_not_let_the_arm_run_away(tmp_path):
           f'the injection: {[round(e, 3) for t, e in after if t < 1.5][:80]}')
     print('pace: ' + ' | '.join(line[-160:] for line in logs.splitlines()
                                 if 'behind' in line or 'rate is back' in line))
-    # No run-away: the arm stays within the soft limits whatever the swing (with the URDF's
-    # full turn, before the braking zone, it coasted to -3.159 rad past -pi).
+    # No run-away: the arm stays within the soft limits whatever the swing.
     limits = rig_shoulder_limits()
     angles = [q for _, q in probe.series['shoulder']]
     print(f'stall: shoulder from {min(angles):.3f} to {max(angles):.3f} rad (limits '
